@@ -1,0 +1,268 @@
+"""The ``uavplan`` command line: a thin edge over the planning core.
+
+Every sub-command turns bad input into a one-line ``uavplan: error: ...``
+message and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+#: The Chao TOP benchmark folder: $UAVPLAN_CHAO_DIR, else ../shared/benchmarks/top_chao beside the checkout.
+CHAO_DIR = Path(
+    os.environ.get("UAVPLAN_CHAO_DIR", Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "top_chao")
+)
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a comma-separated list of integers") from None
+    if not values or min(values) < 0:
+        raise argparse.ArgumentTypeError(f"'{text}' needs at least one integer >= 0")
+    return values
+
+
+def _names(text: str) -> list[str]:
+    return [v.strip() for v in text.split(",") if v.strip()]
+
+
+def _pairs(text: str) -> list[tuple[str, str]]:
+    pairs = []
+    for item in _names(text):
+        a, sep, b = item.partition(":")
+        if not sep or not a or not b:
+            raise argparse.ArgumentTypeError(f"pair '{item}' should read A:B")
+        pairs.append((a, b))
+    return pairs
+
+
+# -- sub-commands ----------------------------------------------------------------
+def _cmd_solve(args) -> None:
+    from models.io import read_instance, write_plan
+    from models.planners import get_planner
+    from models.problem import evaluate, violations
+
+    instance = read_instance(args.instance)
+    planner = _planner(get_planner, args.planner)
+    plan = planner.solve(instance, args.time_limit, args.seed)
+    problems = violations(instance, plan)
+    if problems:  # a planner bug: say so loudly rather than write a bad plan
+        raise CliError(f"planner {args.planner} returned an infeasible plan: {problems[0]}")
+    ev = evaluate(instance, plan)
+    if args.output:
+        write_plan(instance, plan, args.output)
+    print(
+        f"{instance.name or args.instance}: {args.planner} objective {ev.objective:.4f} prize {ev.prize:.4f} "
+        f"distance {ev.distance:.4f} balance {ev.balance:.5f} served {ev.served}/{instance.num_targets} "
+        f"in {plan.wall_s:.2f} s" + (f" -> {args.output}" if args.output else "")
+    )
+
+
+def _planner(get_planner, name):
+    try:
+        return get_planner(name)
+    except KeyError as exc:
+        raise CliError(exc.args[0]) from None
+
+
+def _cmd_generate(args) -> None:
+    from models.generate import GeneratorConfig, generate_set
+    from models.io import write_instance
+
+    config = GeneratorConfig(num_targets=args.targets, num_uavs=args.uavs, distribution=args.distribution)
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    for instance in generate_set(config, args.count, args.seed):
+        write_instance(instance, out / f"{instance.name}.json")
+    print(f"wrote {args.count} instances to {out}/")
+
+
+def _chao_paths(spec: str) -> list[Path]:
+    """Chao files from a folder, a file, or set names (p4,p7) in the shared benchmark folder."""
+    paths: list[Path] = []
+    for item in _names(spec):
+        path = Path(item)
+        if path.is_dir():
+            paths += sorted(path.glob("*.txt"))
+        elif path.is_file():
+            paths.append(path)
+        else:
+            found = sorted((CHAO_DIR / "instances").glob(f"{item}.*.txt"))
+            if not found:
+                raise CliError(f"--chao: '{item}' is neither a file, a folder nor a Chao set name (p1..p7)")
+            paths += found
+    return paths
+
+
+def _cmd_bench(args) -> None:
+    from models import bench
+    from models.generate import GeneratorConfig, generate_set
+    from models.io import read_instance
+    from models.planners import get_planner
+
+    for name in args.planners:
+        _planner(get_planner, name)
+    instances, set_of = [], {}
+    if args.chao:
+        for path in _chao_paths(args.chao):
+            instance = read_instance(path)
+            instances.append(instance)
+            set_of[instance.name] = instance.name.split(".")[0]
+    else:
+        for n in args.sizes:
+            config = GeneratorConfig(num_targets=n, num_uavs=args.uavs, distribution=args.distribution)
+            for instance in generate_set(config, args.count, args.seed):
+                instances.append(instance)
+                set_of[instance.name] = f"{args.distribution}-n{n}-k{args.uavs}"
+    records = bench.run(args.planners, instances, set_of, args.time_limit, args.seed, jobs=args.jobs)
+    if args.chao:
+        bks_path = Path(args.bks) if args.bks else CHAO_DIR / "bks.csv"
+        markdown, rows = bench.chao_table(records, bench.read_bks(bks_path))
+    else:
+        markdown, rows = bench.factorial_table(records, args.pairs)
+    header = f"Command: `uavplan {' '.join(sys.argv[1:])}`\n\n"
+    print(markdown)
+    if args.markdown:
+        Path(args.markdown).write_text(header + markdown + "\n")
+    if args.csv:
+        bench.write_csv(rows, args.csv)
+    if args.records:
+        bench.write_csv([r.__dict__ for r in records], args.records)
+
+
+def _cmd_plot(args) -> None:
+    from models.io import read_instance, read_plan
+    from models.plot import plot_plan
+    from models.problem import evaluate
+
+    instance = read_instance(args.instance)
+    plan = read_plan(args.plan)
+    evaluate(instance, plan)  # raises a clear error when the plan does not fit the instance
+    plot_plan(instance, plan, args.output)
+    print(f"wrote {args.output}")
+
+
+def _cmd_planners(args) -> None:
+    from models.planners import planner_names
+
+    print("\n".join(planner_names()))
+
+
+def _cmd_demo(args) -> None:
+    from models.generate import GeneratorConfig, generate_set
+    from models.io import write_instance, write_plan
+    from models.planners import get_planner
+    from models.plot import plot_plan
+    from models.problem import evaluate
+
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    instance = generate_set(GeneratorConfig(num_targets=100, num_uavs=6), 1)[0]
+    plan = get_planner(args.planner).solve(instance, args.time_limit, 0)
+    write_instance(instance, out / "instance.json")
+    write_plan(instance, plan, out / "plan.json")
+    plot_plan(instance, plan, out / "routes.png")
+    ev = evaluate(instance, plan)
+    print(
+        f"demo: {args.planner} on {instance.name}: objective {ev.objective:.3f}, served {ev.served}/100 "
+        f"-> {out}/instance.json, plan.json, routes.png"
+    )
+
+
+# -- parser ----------------------------------------------------------------------
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="uavplan", description="Mission planner for heterogeneous UAV fleets.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("solve", help="plan one instance (instance JSON or a Chao TOP file)")
+    p.add_argument("instance", help="instance JSON (.json) or Chao TOP file (.txt)")
+    p.add_argument("--planner", default="kmeans+ortools", help="planner name (see `uavplan planners`)")
+    p.add_argument("--time-limit", type=_positive_float, default=10.0, help="seconds (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("-o", "--output", help="write the plan JSON here")
+    p.set_defaults(func=_cmd_solve)
+
+    p = sub.add_parser("generate", help="generate instances by the paper's Section 5.1")
+    p.add_argument("--targets", type=int, default=100, help="N targets (default 100)")
+    p.add_argument("--uavs", type=int, default=6, help="K UAVs (default 6)")
+    p.add_argument("--count", type=int, default=100, help="instances (default 100, the paper's protocol)")
+    p.add_argument("--seed", type=int, default=2026, help="seed (default 2026, the paper's)")
+    p.add_argument("--distribution", choices=("uniform", "clustered"), default="uniform")
+    p.add_argument("-o", "--output", required=True, help="folder for the instance JSON files")
+    p.set_defaults(func=_cmd_generate)
+
+    p = sub.add_parser("bench", help="compare planners; tables like the paper's Tables 2-3, or Chao gaps")
+    p.add_argument("--planners", type=_names, required=True, help="comma-separated planner names")
+    p.add_argument("--sizes", type=_int_list, default=[80, 100, 200, 300], help="N values (default 80,100,200,300)")
+    p.add_argument("--uavs", type=int, default=6, help="K (default 6)")
+    p.add_argument("--count", type=int, default=100, help="instances per size (default 100)")
+    p.add_argument("--seed", type=int, default=2026, help="instance and planner seed (default 2026)")
+    p.add_argument("--distribution", choices=("uniform", "clustered"), default="uniform")
+    p.add_argument("--chao", help="Chao files instead: folder, files, or set names (p4,p7) of shared/benchmarks")
+    p.add_argument("--bks", help="reference values for --chao (default shared/benchmarks/top_chao/bks.csv)")
+    p.add_argument("--time-limit", type=_positive_float, default=3.0, help="seconds per planner run (default 3)")
+    p.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
+    p.add_argument("--pairs", type=_pairs, default=[], help="Wilcoxon pairs A:B,C:D")
+    p.add_argument("--markdown", help="write the table as Markdown here")
+    p.add_argument("--csv", help="write the table as CSV here")
+    p.add_argument("--records", help="write every run as CSV here")
+    p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("plot", help="draw a plan's routes as PNG")
+    p.add_argument("plan", help="plan JSON")
+    p.add_argument("--instance", required=True, help="the instance the plan is for")
+    p.add_argument("-o", "--output", default="routes.png", help="PNG path (default routes.png)")
+    p.set_defaults(func=_cmd_plot)
+
+    p = sub.add_parser("planners", help="list planner names")
+    p.set_defaults(func=_cmd_planners)
+
+    p = sub.add_parser("demo", help="generate an instance, plan it, write the plan and a plot")
+    p.add_argument("--planner", default="kmeans+ortools")
+    p.add_argument("--time-limit", type=_positive_float, default=5.0)
+    p.add_argument("-o", "--output", default="demo", help="output folder (default demo/)")
+    p.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI; returns the exit status."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    from models.io import FormatError
+
+    try:
+        args.func(args)
+    except (CliError, FormatError, ValueError, OSError) as exc:
+        message = exc.args[0] if isinstance(exc, CliError | FormatError | ValueError) and exc.args else str(exc)
+        print(f"uavplan: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("uavplan: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

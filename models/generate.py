@@ -1,0 +1,105 @@
+"""Instance generator reproducing the paper's Section 5.1.
+
+Targets in the unit square (uniform, or clustered as a stand-in for the
+paper's city data), demands q ~ U(0.05, 0.15), prizes p ~ U(0.5, 1.5),
+capacities Q_k ~ U(1.2, 2.4), ranges L_k ~ U(1.5, 2.5); alpha = 0.01,
+beta = 0.1. The depot sits at the centre of the square.
+
+Test protocol: seed 2026, 100 instances per scale. Instance ``index`` of a
+set is drawn from ``numpy.random.default_rng([seed, n, k, index, dist])``,
+so it does not depend on how many instances the set holds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .problem import Instance
+
+__all__ = ["DISTRIBUTIONS", "PAPER_SEED", "GeneratorConfig", "generate", "generate_set"]
+
+#: The paper's test seed (Section 5.1).
+PAPER_SEED = 2026
+DISTRIBUTIONS = ("uniform", "clustered")
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """Parameters of the instance distribution (defaults: the paper's Section 5.1)."""
+
+    num_targets: int = 100
+    num_uavs: int = 6
+    distribution: str = "uniform"
+    demand: tuple[float, float] = (0.05, 0.15)
+    prize: tuple[float, float] = (0.5, 1.5)
+    capacity: tuple[float, float] = (1.2, 2.4)
+    range: tuple[float, float] = (1.5, 2.5)
+    depot: tuple[float, float] = (0.5, 0.5)
+    num_clusters: int = 6
+    cluster_std: float = 0.07
+    alpha: float = 0.01
+    beta: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.num_targets < 0:
+            raise ValueError("num_targets must be >= 0.")
+        if self.num_uavs < 1:
+            raise ValueError("num_uavs must be >= 1.")
+        if self.distribution not in DISTRIBUTIONS:
+            raise ValueError(f"distribution must be one of {', '.join(DISTRIBUTIONS)}.")
+        for name in ("demand", "prize", "capacity", "range"):
+            low, high = getattr(self, name)
+            if not 0 <= low <= high:
+                raise ValueError(f"{name} must be a range 0 <= low <= high.")
+        if self.capacity[0] <= 0:
+            raise ValueError("capacity must be positive.")
+        if self.num_clusters < 1 or self.cluster_std <= 0:
+            raise ValueError("num_clusters must be >= 1 and cluster_std positive.")
+
+
+def _coordinates(config: GeneratorConfig, rng: np.random.Generator) -> np.ndarray:
+    n = config.num_targets
+    if config.distribution == "uniform":
+        return rng.uniform(0.0, 1.0, size=(n, 2))
+    # Clustered: a mixture of Gaussian "neighbourhoods" with uneven weights,
+    # clipped to the unit square (a stand-in for real settlement data).
+    centres = rng.uniform(0.1, 0.9, size=(config.num_clusters, 2))
+    weights = rng.dirichlet(np.full(config.num_clusters, 2.0))
+    labels = rng.choice(config.num_clusters, size=n, p=weights)
+    xy = centres[labels] + rng.normal(0.0, config.cluster_std, size=(n, 2))
+    return np.clip(xy, 0.0, 1.0)
+
+
+def generate(config: GeneratorConfig, rng: np.random.Generator, name: str = "") -> Instance:
+    """Draw one instance from the distribution ``config`` with generator ``rng``."""
+    xy = _coordinates(config, rng)
+    n, k = config.num_targets, config.num_uavs
+    return Instance(
+        depot=np.array(config.depot),
+        xy=xy,
+        prize=rng.uniform(*config.prize, size=n),
+        demand=rng.uniform(*config.demand, size=n),
+        capacity=rng.uniform(*config.capacity, size=k),
+        range=rng.uniform(*config.range, size=k),
+        alpha=config.alpha,
+        beta=config.beta,
+        name=name,
+    )
+
+
+def generate_set(config: GeneratorConfig, count: int = 100, seed: int = PAPER_SEED) -> list[Instance]:
+    """The paper's test protocol: ``count`` instances from ``seed`` (default 100 and 2026)."""
+    if count < 0:
+        raise ValueError("count must be >= 0.")
+    dist_id = DISTRIBUTIONS.index(config.distribution)
+    n, k = config.num_targets, config.num_uavs
+    return [
+        generate(
+            config,
+            np.random.default_rng([seed, n, k, index, dist_id]),
+            name=f"{config.distribution}-n{n}-k{k}-s{seed}-{index:03d}",
+        )
+        for index in range(count)
+    ]

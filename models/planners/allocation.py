@@ -1,0 +1,95 @@
+"""Classical allocators of the paper's factorial design (Section 5.2): Random and K-Means.
+
+An allocation gives every target a UAV (0..K-1) or the virtual agent (-1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..problem import Instance
+from .base import VIRTUAL_AGENT
+
+__all__ = ["KMeansAllocator", "RandomAllocator", "cluster_values"]
+
+#: Beardwood-Halton-Hammersley constant: a TSP tour through n uniform points
+#: in an area A is about 0.7124 * sqrt(n * A) long.
+_BHH = 0.7124
+
+
+@dataclass(frozen=True)
+class RandomAllocator:
+    """Each target to a UAV drawn uniformly at random (the paper's lower-bound reference)."""
+
+    name: str = "random"
+
+    def allocate(self, instance: Instance, rng: np.random.Generator) -> np.ndarray:
+        """Labels, shape (N,), uniform over 0..K-1."""
+        return rng.integers(0, instance.num_uavs, size=instance.num_targets)
+
+
+def cluster_values(instance: Instance, labels: np.ndarray, num_clusters: int) -> np.ndarray:
+    """Estimated prize UAV k can collect from cluster c, shape (C, K).
+
+    value[c, k] = P_c * min(1, Q_k / D_c) * min(1, (L_k - reach_ck) / T_c), clipped at 0,
+
+    with P_c and D_c the cluster's prize and demand, reach_ck the flight from
+    k's start base to the cluster centroid and on to k's end base, and T_c the
+    BHH estimate of a tour through the cluster. It prefers giving heavy,
+    spread-out or far clusters to UAVs with capacity and range to spare.
+    """
+    values = np.zeros((num_clusters, instance.num_uavs))
+    for c in range(num_clusters):
+        members = labels == c
+        if not members.any():
+            continue
+        xy = instance.xy[members]
+        centroid = xy.mean(0)
+        area = max(float(np.prod(xy.max(0) - xy.min(0))), 1e-12)
+        tour = max(_BHH * np.sqrt(members.sum() * area), 1e-12)
+        reach = np.linalg.norm(instance.start - centroid, axis=1) + np.linalg.norm(instance.end - centroid, axis=1)
+        demand = float(instance.demand[members].sum())
+        cap_share = np.minimum(1.0, instance.capacity / demand) if demand > 0 else np.ones(instance.num_uavs)
+        range_share = np.clip((instance.range - reach) / tour, 0.0, 1.0)
+        values[c] = instance.prize[members].sum() * cap_share * range_share
+    return values
+
+
+@dataclass(frozen=True)
+class KMeansAllocator:
+    """K-Means clusters of the targets, matched one-to-one to UAVs by their capacity and range.
+
+    Targets are clustered into min(K, N) groups by position (scikit-learn
+    KMeans); clusters are then matched to UAVs by a maximum-value assignment
+    (Hungarian method, scipy) on :func:`cluster_values`, so big clusters go to
+    UAVs that can serve them rather than in arbitrary order. A cluster no UAV
+    can reach at all (value 0 for every UAV) goes to the virtual agent.
+    """
+
+    name: str = "kmeans"
+    n_init: int = 4
+
+    def __post_init__(self) -> None:
+        if self.n_init < 1:
+            raise ValueError("n_init must be positive.")
+
+    def allocate(self, instance: Instance, rng: np.random.Generator) -> np.ndarray:
+        """Labels, shape (N,), one cluster per UAV."""
+        from scipy.optimize import linear_sum_assignment
+        from sklearn.cluster import KMeans
+
+        n = instance.num_targets
+        num_clusters = min(instance.num_uavs, n)
+        if num_clusters == 0:
+            return np.zeros(0, dtype=int)
+        seed = int(rng.integers(2**31 - 1))
+        kmeans = KMeans(n_clusters=num_clusters, n_init=self.n_init, random_state=seed)
+        clusters = kmeans.fit_predict(instance.xy) if num_clusters > 1 else np.zeros(n, dtype=int)
+        values = cluster_values(instance, clusters, num_clusters)
+        rows, cols = linear_sum_assignment(values, maximize=True)
+        uav_of_cluster = np.full(num_clusters, VIRTUAL_AGENT)
+        reachable = values[rows, cols] > 0
+        uav_of_cluster[rows[reachable]] = cols[reachable]
+        return uav_of_cluster[clusters]

@@ -1,0 +1,87 @@
+"""The one face of every planner, and the two halves of a hierarchical planner.
+
+Every planner answers ``solve(instance, time_limit, seed) -> Plan``. A
+hierarchical planner (the paper's factorial design, Section 5.2) is an
+:class:`Allocator` (targets -> UAVs or the virtual agent) followed by a
+:class:`Router` (one UAV's targets -> a route) for each UAV.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from ..problem import Instance, Plan, violations
+
+__all__ = ["VIRTUAL_AGENT", "Allocator", "Deadline", "Planner", "Router", "feasible_routes"]
+
+#: Allocation label of a target given to the virtual agent (rejected).
+VIRTUAL_AGENT = -1
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """Anything that plans a whole mission."""
+
+    name: str
+
+    def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
+        """A feasible plan within ``time_limit`` seconds; the same plan for the same seed
+        whenever the search stops on its own work limit rather than the clock."""
+
+
+class Allocator(Protocol):
+    """Assigns every target to a UAV (0..K-1) or to the virtual agent (-1)."""
+
+    name: str
+
+    def allocate(self, instance: Instance, rng: np.random.Generator) -> np.ndarray:
+        """Integer labels, shape (N,), each in -1..K-1."""
+
+
+class Router(Protocol):
+    """Routes one UAV over a subset of targets (a prize-collecting single-vehicle problem).
+
+    The router maximises ``prize - alpha * length`` over the targets it visits,
+    may leave any of them out, and must return a route that respects UAV
+    ``uav``'s capacity and range (with :data:`models.problem.TOLERANCE`).
+    """
+
+    name: str
+
+    def route(self, instance: Instance, uav: int, targets: np.ndarray, time_limit: float, seed: int) -> tuple[int, ...]:
+        """Target indices (a subset of ``targets``) in visiting order."""
+
+
+class Deadline:
+    """A wall-clock deadline measured with ``time.perf_counter``."""
+
+    def __init__(self, seconds: float) -> None:
+        if not seconds > 0:
+            raise ValueError("time_limit must be positive.")
+        self.start = time.perf_counter()
+        self.at = self.start + seconds
+
+    def left(self) -> float:
+        """Seconds left (never negative)."""
+        return max(0.0, self.at - time.perf_counter())
+
+    def elapsed(self) -> float:
+        """Seconds since the deadline was set."""
+        return time.perf_counter() - self.start
+
+
+def feasible_routes(instance: Instance, routes) -> tuple[tuple[int, ...], ...]:
+    """The routes with every route that breaks a constraint replaced by the empty route.
+
+    The last line of defence behind every planner's "always feasible" promise;
+    a route is also emptied if it repeats a target already flown by an earlier
+    route. Planners should never need it, and tests check they do not.
+    """
+    kept: list[tuple[int, ...]] = []
+    for k, route in enumerate(routes):
+        trial = Plan((*kept, tuple(route), *(() for _ in range(instance.num_uavs - k - 1))))
+        kept.append(tuple(route) if not violations(instance, trial) else ())
+    return tuple(kept)

@@ -1,0 +1,52 @@
+"""Allocate-then-route planners: the paper's factorial baselines (Section 5.2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..problem import Instance, Plan
+from .base import Allocator, Deadline, Router, feasible_routes
+
+__all__ = ["AllocateThenRoute"]
+
+#: Share of the time left that routing may spend, keeping a margin for the rest.
+_TIME_SAFETY = 0.95
+
+
+@dataclass(frozen=True)
+class AllocateThenRoute:
+    """Allocate targets to UAVs, then route each UAV over its own targets.
+
+    Targets given to the virtual agent, and targets a router leaves out, stay
+    unserved. The time left is shared evenly over the UAVs still to route, so
+    time a router does not use passes to the next one.
+    """
+
+    allocator: Allocator
+    router: Router
+
+    @property
+    def name(self) -> str:
+        """``<allocator>+<router>``, e.g. ``kmeans+ortools``."""
+        return f"{self.allocator.name}+{self.router.name}"
+
+    def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
+        """A feasible plan within ``time_limit`` seconds."""
+        deadline = Deadline(time_limit)
+        rng = np.random.default_rng(seed)
+        # 1. Allocation: one label per target, -1 for the virtual agent.
+        labels = self.allocator.allocate(instance, rng)
+        route_seeds = rng.integers(2**31 - 1, size=instance.num_uavs)
+        # 2. Routing: each UAV over its own targets, sharing the time left.
+        routes = []
+        for k in range(instance.num_uavs):
+            targets = np.flatnonzero(labels == k)
+            share = deadline.left() * _TIME_SAFETY / (instance.num_uavs - k)
+            if targets.size == 0 or share <= 0.0:
+                routes.append(())
+                continue
+            routes.append(self.router.route(instance, k, targets, share, int(route_seeds[k])))
+        # 3. The plan, with every route rechecked in real arithmetic.
+        return Plan(feasible_routes(instance, routes), self.name, deadline.elapsed())

@@ -1,0 +1,299 @@
+"""The LSH-TOP problem model: instances, plans, evaluation and feasibility.
+
+Everything here is plain numpy; no planner and no neural code is imported.
+The objective follows Eq. (1) / Eq. (10) of the paper:
+
+    J = sum of served prizes - alpha * total route length - beta * Psi,
+
+where Psi is the population variance (1/K) over the K UAVs of the usage rate
+U_k = load_k / Q_k (Eq. (2)).
+
+Node numbering
+--------------
+Targets are numbered 0..N-1 in input order. For distance look-ups the
+instance also numbers every UAV's start base N+k and its end base N+K+k, so
+``instance.dist`` is an (N + 2K) x (N + 2K) matrix of Euclidean distances.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+__all__ = [
+    "TOLERANCE",
+    "Evaluation",
+    "Instance",
+    "Plan",
+    "evaluate",
+    "route_length",
+    "violations",
+]
+
+#: The one floating-point tolerance of the project: a route is within its
+#: range if ``length <= range + TOLERANCE`` and within its capacity if
+#: ``load <= capacity + TOLERANCE`` (both in the instance's own units).
+TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class Instance:
+    """An immutable LSH-TOP instance.
+
+    Parameters
+    ----------
+    depot
+        Depot coordinates, shape (2,).
+    xy
+        Target coordinates, shape (N, 2).
+    prize
+        Target prizes p_i >= 0, shape (N,).
+    demand
+        Target demands q_i >= 0 (payload units), shape (N,).
+    capacity
+        UAV payload capacities Q_k > 0, shape (K,); ``inf`` means unbounded.
+    range
+        UAV flight ranges L_k >= 0 (length units), shape (K,).
+    start, end
+        Each UAV's start and end base, shape (K, 2). ``None`` means the depot.
+    alpha, beta
+        Weights of the distance and the balance penalty in J (Eq. (1)).
+    name
+        A label for tables and plots.
+    """
+
+    depot: np.ndarray
+    xy: np.ndarray
+    prize: np.ndarray
+    demand: np.ndarray
+    capacity: np.ndarray
+    range: np.ndarray
+    start: np.ndarray | None = None
+    end: np.ndarray | None = None
+    alpha: float = 0.01
+    beta: float = 0.1
+    name: str = field(default="")
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        depot = np.array(self.depot, dtype=float)
+        if depot.shape != (2,):
+            raise ValueError("depot must be a point [x, y].")
+        depot.setflags(write=False)
+        set_(self, "depot", depot)
+        xy = np.array(self.xy, dtype=float).reshape(-1, 2) if np.size(self.xy) else np.zeros((0, 2))
+        xy.setflags(write=False)
+        set_(self, "xy", xy)
+        n = len(xy)
+        for attr in ("prize", "demand"):
+            arr = np.array(self.__dict__[attr], dtype=float).reshape(-1)
+            if arr.shape != (n,):
+                raise ValueError(f"{attr} must have one value per target ({n}).")
+            arr.setflags(write=False)
+            set_(self, attr, arr)
+        capacity = np.array(self.capacity, dtype=float).reshape(-1)
+        k = len(capacity)
+        if k == 0:
+            raise ValueError("fleet must have at least one UAV.")
+        range_ = np.array(self.range, dtype=float).reshape(-1)
+        if range_.shape != (k,):
+            raise ValueError(f"range must have one value per UAV ({k}).")
+        for attr, arr in (("capacity", capacity), ("range", range_)):
+            arr.setflags(write=False)
+            set_(self, attr, arr)
+        for attr in ("start", "end"):
+            value = self.__dict__[attr]
+            bases = np.tile(depot, (k, 1)) if value is None else np.array(value, dtype=float)
+            if bases.shape != (k, 2):
+                raise ValueError(f"{attr} must hold one base [x, y] per UAV ({k}).")
+            bases.setflags(write=False)
+            set_(self, attr, bases)
+        self._check_values()
+
+    def _check_values(self) -> None:
+        checks = [
+            ("depot", self.depot, "finite", np.isfinite(self.depot).all()),
+            ("targets xy", self.xy, "finite", np.isfinite(self.xy).all()),
+            ("start", self.start, "finite", np.isfinite(self.start).all()),
+            ("end", self.end, "finite", np.isfinite(self.end).all()),
+            ("prize", self.prize, "finite and >= 0", np.isfinite(self.prize).all() and (self.prize >= 0).all()),
+            ("demand", self.demand, "finite and >= 0", np.isfinite(self.demand).all() and (self.demand >= 0).all()),
+            ("capacity", self.capacity, "> 0 (inf for unbounded)", (self.capacity > 0).all()),
+            ("range", self.range, "finite and >= 0", np.isfinite(self.range).all() and (self.range >= 0).all()),
+        ]
+        for name, _, rule, ok in checks:
+            if not ok:
+                raise ValueError(f"{name} must be {rule}.")
+        for name in ("alpha", "beta"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0.")
+            object.__setattr__(self, name, float(value))
+
+    # -- sizes and derived data -------------------------------------------------
+    @property
+    def num_targets(self) -> int:
+        """N, the number of targets."""
+        return len(self.xy)
+
+    @property
+    def num_uavs(self) -> int:
+        """K, the number of UAVs."""
+        return len(self.capacity)
+
+    @cached_property
+    def points(self) -> np.ndarray:
+        """All node coordinates: targets, then start bases, then end bases; (N + 2K, 2)."""
+        points = np.concatenate([self.xy, self.start, self.end])
+        points.setflags(write=False)
+        return points
+
+    @cached_property
+    def dist(self) -> np.ndarray:
+        """Euclidean distance matrix over :attr:`points`, shape (N + 2K, N + 2K)."""
+        diff = self.points[:, None, :] - self.points[None, :, :]
+        dist = np.sqrt((diff**2).sum(-1))
+        dist.setflags(write=False)
+        return dist
+
+    def start_node(self, k: int) -> int:
+        """Node index of UAV k's start base in :attr:`dist`."""
+        return self.num_targets + k
+
+    def end_node(self, k: int) -> int:
+        """Node index of UAV k's end base in :attr:`dist`."""
+        return self.num_targets + self.num_uavs + k
+
+    def replace(self, **changes) -> Instance:
+        """A copy with some fields changed (``dataclasses.replace``)."""
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """One route per UAV, in fleet order.
+
+    Each route is a tuple of 0-based target indices in visiting order; the start
+    and end bases are implicit. Targets on no route belong to the virtual agent.
+    """
+
+    routes: tuple[tuple[int, ...], ...]
+    planner: str = ""
+    wall_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        routes = tuple(tuple(int(i) for i in route) for route in self.routes)
+        object.__setattr__(self, "routes", routes)
+
+    @classmethod
+    def empty(cls, instance: Instance, planner: str = "", wall_s: float = 0.0) -> Plan:
+        """The plan that flies nowhere (always feasible)."""
+        return cls(tuple(() for _ in range(instance.num_uavs)), planner, wall_s)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Every term of J for one plan (Eq. (1)), plus per-UAV figures."""
+
+    objective: float
+    prize: float
+    distance: float
+    balance: float
+    served: int
+    tcr: float
+    load: np.ndarray
+    length: np.ndarray
+    usage: np.ndarray
+    unserved: tuple[int, ...]
+
+    @property
+    def rejected_share(self) -> float:
+        """Share of targets left to the virtual agent (1 - TCR)."""
+        return 1.0 - self.tcr
+
+
+def route_length(instance: Instance, k: int, route) -> float:
+    """Length of UAV k's route: start base -> targets in order -> end base.
+
+    An empty route means the UAV stays on the ground: its length is 0, even
+    when its start and end bases differ.
+    """
+    if len(route) == 0:
+        return 0.0
+    nodes = [instance.start_node(k), *route, instance.end_node(k)]
+    return float(instance.dist[nodes[:-1], nodes[1:]].sum())
+
+
+def evaluate(instance: Instance, plan: Plan) -> Evaluation:
+    """Score a plan by Eq. (1): prize - alpha * distance - beta * Psi.
+
+    The plan should be feasible (see :func:`violations`); a target listed twice
+    is counted once in the prize but its load and length count where listed.
+    Usage U_k = load_k / Q_k is 0 for an unbounded capacity.
+    """
+    k_count, n = instance.num_uavs, instance.num_targets
+    if len(plan.routes) != k_count:
+        raise ValueError(f"plan has {len(plan.routes)} routes but the fleet has {k_count} UAVs.")
+    load = np.zeros(k_count)
+    length = np.zeros(k_count)
+    visited = np.zeros(n, dtype=bool)
+    for k, route in enumerate(plan.routes):
+        idx = np.asarray(route, dtype=int)
+        if idx.size and (idx.min() < 0 or idx.max() >= n):
+            raise ValueError(f"route {k} names a target outside 0..{n - 1}.")
+        load[k] = instance.demand[idx].sum()
+        length[k] = route_length(instance, k, route)
+        visited[idx] = True
+    usage = np.where(np.isinf(instance.capacity), 0.0, load / instance.capacity)
+    balance = float(usage.var())  # population variance, 1/K (Eq. (2))
+    prize = float(instance.prize[visited].sum())
+    distance = float(length.sum())
+    objective = prize - instance.alpha * distance - instance.beta * balance
+    served = int(visited.sum())
+    return Evaluation(
+        objective=objective,
+        prize=prize,
+        distance=distance,
+        balance=balance,
+        served=served,
+        tcr=served / n if n else 1.0,
+        load=load,
+        length=length,
+        usage=usage,
+        unserved=tuple(int(i) for i in np.flatnonzero(~visited)),
+    )
+
+
+def violations(instance: Instance, plan: Plan) -> list[str]:
+    """Every broken constraint of the plan, in words; empty when feasible.
+
+    Checks the route count (one per UAV), target indices, that each target is
+    served at most once (Eq. (5)), capacity (Eq. (6)) and range (Eq. (7)),
+    with the tolerance :data:`TOLERANCE`.
+    """
+    k_count, n = instance.num_uavs, instance.num_targets
+    if len(plan.routes) != k_count:
+        return [f"plan has {len(plan.routes)} routes but the fleet has {k_count} UAVs"]
+    problems: list[str] = []
+    seen: dict[int, int] = {}
+    for k, route in enumerate(plan.routes):
+        bad = [i for i in route if not 0 <= i < n]
+        if bad:
+            problems.append(f"UAV {k} visits unknown target(s) {bad} (valid: 0..{n - 1})")
+            continue
+        for i in route:
+            if i in seen:
+                again = f"twice by UAV {k}" if seen[i] == k else f"by UAV {seen[i]} and again by UAV {k}"
+                problems.append(f"target {i} is served {again}")
+            else:
+                seen[i] = k
+        load = float(instance.demand[list(route)].sum())
+        if load > instance.capacity[k] + TOLERANCE:
+            problems.append(f"UAV {k} carries {load:.6g} > capacity {instance.capacity[k]:.6g}")
+        length = route_length(instance, k, route)
+        if length > instance.range[k] + TOLERANCE:
+            problems.append(f"UAV {k} flies {length:.6g} > range {instance.range[k]:.6g}")
+    return problems

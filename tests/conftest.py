@@ -1,0 +1,38 @@
+"""Shared named instances for the spec tests."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from models.problem import Instance
+
+CHAO_DIR = Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "top_chao"
+
+
+@pytest.fixture
+def line3() -> Instance:
+    """Depot (0, 0); targets T0 (1, 0) p=2 q=0.5, T1 (2, 0) p=3 q=0.5, T2 (0, 1) p=1 q=1.0.
+
+    UAV 0: capacity 1, range 4. UAV 1: capacity 2, range 2.5. alpha 0.01, beta 0.1.
+    """
+    return Instance(
+        depot=[0.0, 0.0],
+        xy=[[1.0, 0.0], [2.0, 0.0], [0.0, 1.0]],
+        prize=[2.0, 3.0, 1.0],
+        demand=[0.5, 0.5, 1.0],
+        capacity=[1.0, 2.0],
+        range=[4.0, 2.5],
+        alpha=0.01,
+        beta=0.1,
+        name="line3",
+    )
+
+
+@pytest.fixture
+def chao_dir() -> Path:
+    """The shared Chao TOP benchmark folder (skips when it is not beside the checkout)."""
+    if not CHAO_DIR.is_dir():
+        pytest.skip("shared/benchmarks/top_chao is not beside the checkout")
+    return CHAO_DIR
