@@ -1,0 +1,29 @@
+# Two commands: `make serve` (set up + run the main job) and `make test` (set up + lint + all tests).
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+
+.PHONY: setup serve demo test lint clean
+
+$(BIN)/uavplan: pyproject.toml constraints.txt
+	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required (set PYTHON=...)")'
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -c constraints.txt -e '.[dev]'
+	@touch $(BIN)/uavplan
+
+setup: $(BIN)/uavplan
+
+# Until the web service exists, the main job is a demo plan and its plot.
+serve: setup
+	$(BIN)/uavplan demo -o demo
+
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+test: lint
+	$(BIN)/pytest
+
+clean:
+	rm -rf $(VENV) demo .pytest_cache .ruff_cache .hypothesis

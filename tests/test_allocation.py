@@ -1,0 +1,58 @@
+"""Classical allocators: every target gets a UAV or the virtual agent, K-Means with the fleet in mind."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from models.generate import GeneratorConfig, generate_set
+from models.planners.allocation import KMeansAllocator, RandomAllocator
+from models.problem import Instance
+
+
+def two_neighbourhoods() -> Instance:
+    """Ten heavy targets near (0.9, 0.9) (demand 0.3 each, 3.0 in all) and two light ones near (0.1, 0.1).
+
+    UAV 0 carries 0.5 with range 3; UAV 1 carries 4.0 with range 3. Both reach both groups, so only
+    capacity tells them apart: the heavy group must go to UAV 1.
+    """
+    heavy = np.array([[0.9, 0.9]]) + 0.01 * np.arange(10)[:, None]
+    light = np.array([[0.1, 0.1], [0.12, 0.1]])
+    return Instance(
+        depot=[0.5, 0.5],
+        xy=np.vstack([heavy, light]),
+        prize=np.ones(12),
+        demand=[0.3] * 10 + [0.1, 0.1],
+        capacity=[0.5, 4.0],
+        range=[3.0, 3.0],
+    )
+
+
+def test_kmeans_matches_the_heavy_cluster_to_the_big_uav():
+    """Clusters go to the UAV whose capacity and range can serve them, not in arbitrary order."""
+    labels = KMeansAllocator().allocate(two_neighbourhoods(), np.random.default_rng(0))
+    np.testing.assert_array_equal(labels, [1] * 10 + [0, 0])
+
+
+def test_kmeans_rejects_a_cluster_no_uav_can_reach():
+    """A cluster beyond every UAV's range goes to the virtual agent."""
+    inst = two_neighbourhoods().replace(range=np.array([0.2, 0.2]))
+    labels = KMeansAllocator().allocate(inst, np.random.default_rng(0))
+    assert (labels == -1).all()
+
+
+def test_labels_are_uavs_or_virtual_agent_and_seeded():
+    """Labels lie in -1..K-1; the same generator seed gives the same allocation."""
+    inst = generate_set(GeneratorConfig(num_targets=120, num_uavs=6), 1)[0]
+    for allocator in (RandomAllocator(), KMeansAllocator()):
+        a = allocator.allocate(inst, np.random.default_rng(3))
+        b = allocator.allocate(inst, np.random.default_rng(3))
+        assert a.shape == (120,) and a.min() >= -1 and a.max() <= 5
+        np.testing.assert_array_equal(a, b)
+    assert len(set(KMeansAllocator().allocate(inst, np.random.default_rng(3)))) == 6
+
+
+def test_more_uavs_than_targets():
+    """With K > N every target still gets exactly one UAV."""
+    inst = generate_set(GeneratorConfig(num_targets=3, num_uavs=6), 1)[0]
+    labels = KMeansAllocator().allocate(inst, np.random.default_rng(0))
+    assert labels.shape == (3,) and (labels >= 0).all() and len(set(labels)) == 3

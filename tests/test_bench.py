@@ -1,0 +1,275 @@
+"""Spec tests for models.bench (benchmark runs) and models.tables (Tables 2-3, 7-8 and the Chao gaps)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import pytest
+
+from models.bench import Record, default_set_name, read_bks, read_records, run, write_csv
+from models.problem import Plan
+from models.tables import chao_table, factorial_table, relative_gap
+
+# -- fake planners (module level, so they pickle for jobs > 1) -------------------------
+ROUTES = {
+    # line3, UAV 0 flies T0 out and back: length 2, load 0.5 (usage 0.5, UAV 1 idle).
+    "first": ((0,), ()),
+    # UAV 0: T0 -> T1 -> depot, length 1 + 1 + 2 = 4; UAV 1: T2, length 2.
+    "both": ((0, 1), (2,)),
+    # UAV 1: T0 -> T1 -> T2 -> depot, length 2 + sqrt(5) + 1 > range 2.5.
+    "overlong": ((), (0, 1, 2)),
+    # One route for a fleet of two: cannot be scored.
+    "broken": ((0,),),
+}
+
+
+class FakePlanner:
+    """Returns a fixed plan (or the empty plan for ``empty``), optionally after a nap."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def solve(self, instance, time_limit, seed):
+        if self.name == "sleepy":
+            time.sleep(0.05)
+        if self.name in ("empty", "sleepy"):
+            return Plan.empty(instance, self.name)
+        return Plan(ROUTES[self.name], self.name)
+
+
+class LazyPlanner:
+    """Pays a one-off 0.2 s "import" on its first solve in the process, like a solver imported inside solve()."""
+
+    imported = False
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def solve(self, instance, time_limit, seed):
+        if not LazyPlanner.imported:
+            time.sleep(0.2)
+            LazyPlanner.imported = True
+        return Plan.empty(instance, self.name)
+
+
+def rec(set_name, instance, planner, objective, tcr=0.5, wall_s=1.0, feasible=True, prize=None, n=10):
+    """A record with the fields a table reads; the rest are placeholders."""
+    prize = objective if prize is None else prize
+    return Record(
+        set_name, instance, planner, objective, prize, 0.0, 0.0, round(tcr * n), n, tcr, wall_s, feasible, 1.0
+    )
+
+
+# -- run ---------------------------------------------------------------------------------
+def test_run_scores_each_plan_by_eq1(line3):
+    """Each record holds the terms of J for the planner's plan on the instance."""
+    first, empty = run(["first", "empty"], [line3], time_limit=1.0, seed=0, progress=False, planner_factory=FakePlanner)
+    # first: prize 2, distance 2, usage [0.5, 0] -> Psi = 0.0625; J = 2 - 0.02 - 0.00625.
+    assert (first.set_name, first.instance, first.planner) == ("line3", "line3", "first")
+    assert first.objective == pytest.approx(1.97375)
+    assert (first.prize, first.distance, first.balance) == pytest.approx((2.0, 2.0, 0.0625))
+    assert (first.served, first.num_targets, first.tcr) == (1, 3, pytest.approx(1 / 3))
+    assert first.feasible and first.time_limit == 1.0 and first.wall_s >= 0.0
+    assert (empty.objective, empty.served, empty.tcr, empty.feasible) == (0.0, 0, 0.0, True)
+
+
+def test_run_two_uavs_hand_checked(line3):
+    """Two routes: J = 6 - 0.01 * 6 - 0.1 * var([1, 0.5]) = 5.93375, all targets served."""
+    (both,) = run(["both"], [line3], time_limit=1.0, seed=0, progress=False, planner_factory=FakePlanner)
+    assert both.objective == pytest.approx(5.93375)
+    assert (both.served, both.tcr, both.feasible) == (3, 1.0, True)
+
+
+def test_run_flags_infeasible_plans(line3):
+    """A plan that breaks a range is scored but marked infeasible."""
+    (rec_,) = run(["overlong"], [line3], time_limit=1.0, seed=0, progress=False, planner_factory=FakePlanner)
+    assert not rec_.feasible
+    assert rec_.distance == pytest.approx(2 + math.sqrt(5) + 1)
+
+
+def test_run_unscorable_plan_has_nan_terms(line3):
+    """A plan with the wrong number of routes is infeasible with NaN objective, not a crash."""
+    (rec_,) = run(["broken"], [line3], time_limit=1.0, seed=0, progress=False, planner_factory=FakePlanner)
+    assert not rec_.feasible and math.isnan(rec_.objective) and rec_.served == 0
+
+
+def test_run_measures_wall_time_of_solve(line3):
+    """wall_s is the time spent inside solve()."""
+    (rec_,) = run(["sleepy"], [line3], time_limit=1.0, seed=0, progress=False, planner_factory=FakePlanner)
+    assert 0.05 <= rec_.wall_s < 1.0
+
+
+def test_run_warms_up_each_planner_untimed(line3):
+    """The first timed run does not pay for imports made inside solve(): a warm-up solve comes first."""
+    LazyPlanner.imported = False
+    (rec_,) = run(["lazy"], [line3], time_limit=1.0, progress=False, planner_factory=LazyPlanner)
+    assert LazyPlanner.imported and rec_.wall_s < 0.1
+
+
+def test_run_without_warm_up_times_the_first_call(line3):
+    """With warm_up=False the first run's wall time includes the one-off cost."""
+    LazyPlanner.imported = False
+    (rec_,) = run(["lazy"], [line3], time_limit=1.0, progress=False, planner_factory=LazyPlanner, warm_up=False)
+    assert rec_.wall_s >= 0.2
+
+
+def test_run_order_is_instance_major_and_independent_of_jobs(line3):
+    """Records come for each instance, each planner, in input order, whatever the number of processes."""
+    other = line3.replace(name="line3-b", alpha=0.0)
+    instances, names = [line3, other], ["both", "first", "empty"]
+    sets = {"line3": "S", "line3-b": "S"}
+    serial = run(names, instances, sets, time_limit=1.0, seed=3, jobs=1, progress=False, planner_factory=FakePlanner)
+    pooled = run(names, instances, sets, time_limit=1.0, seed=3, jobs=2, progress=False, planner_factory=FakePlanner)
+    assert [(r.instance, r.planner) for r in serial] == [(i.name, p) for i in instances for p in names]
+    assert [dataclasses.replace(r, wall_s=0.0) for r in pooled] == [dataclasses.replace(r, wall_s=0.0) for r in serial]
+    assert {r.set_name for r in serial} == {"S"}
+
+
+def test_run_rejects_bad_arguments(line3):
+    """The time limit must be positive and jobs at least 1."""
+    with pytest.raises(ValueError, match="time_limit"):
+        run(["empty"], [line3], time_limit=0.0, progress=False, planner_factory=FakePlanner)
+    with pytest.raises(ValueError, match="jobs"):
+        run(["empty"], [line3], jobs=0, progress=False, planner_factory=FakePlanner)
+
+
+@pytest.mark.parametrize(
+    ("name", "set_name"),
+    [("p4.2.j", "p4"), ("p7.4.t", "p7"), ("uniform-n80-k6-s2026-007", "uniform-n80-k6"), ("line3", "line3")],
+)
+def test_default_set_name(line3, name, set_name):
+    """Chao names give their set pS, generated names drop the seed and index, others are their own set."""
+    assert default_set_name(line3.replace(name=name)) == set_name
+
+
+# -- files -------------------------------------------------------------------------------
+def test_records_round_trip_through_csv(tmp_path, line3):
+    """write_csv then read_records gives back the same records."""
+    records = run(["both", "broken"], [line3], time_limit=1.0, progress=False, planner_factory=FakePlanner)
+    write_csv(records, tmp_path / "runs.csv")
+    back = read_records(tmp_path / "runs.csv")
+    assert back[0] == records[0]
+    assert back[1].planner == "broken" and math.isnan(back[1].objective) and back[1].feasible is False
+
+
+def test_write_csv_unions_columns(tmp_path):
+    """Rows of different kinds share one CSV; missing cells stay empty."""
+    write_csv([{"row": "a", "x": 1}, {"row": "b", "y": 2.5}], tmp_path / "t.csv")
+    assert (tmp_path / "t.csv").read_text().splitlines() == ["row,x,y", "a,1,", "b,,2.5"]
+
+
+def test_read_bks_shared_table(chao_dir):
+    """The shared table holds 387 BKS values; p4.2.j is the literature 965, p1.2.a is 0."""
+    bks = read_bks(chao_dir / "bks.csv")
+    assert len(bks) == 387
+    assert (bks["p4.2.j"], bks["p1.2.a"]) == (965.0, 0.0)
+
+
+def test_read_bks_needs_its_columns(tmp_path):
+    """A CSV without the instance and bks columns is rejected."""
+    (tmp_path / "b.csv").write_text("name,score\np1.2.a,0\n")
+    with pytest.raises(ValueError, match="'instance' and 'bks'"):
+        read_bks(tmp_path / "b.csv")
+
+
+# -- Tables 2-3, 7-8 -----------------------------------------------------------------------
+def test_relative_gap_rules():
+    """Gap = (best - value) / |best| * 100; 0 when both are 0; NaN when only best is 0."""
+    assert relative_gap(11.0, 8.5) == pytest.approx(250 / 11)
+    assert relative_gap(-2.0, -3.0) == pytest.approx(50.0)
+    assert relative_gap(0.0, 0.0) == 0.0
+    assert math.isnan(relative_gap(0.0, -1.0))
+
+
+def two_planner_records():
+    """Set N80: A scores 10 and 12 (mean 11), B 8 and 9 (mean 8.5). Set N100: B best (20 vs A 15)."""
+    return [
+        rec("N80", "i1", "A", 10.0, tcr=0.5, wall_s=1.0),
+        rec("N80", "i1", "B", 8.0, tcr=0.4, wall_s=3.0),
+        rec("N80", "i2", "A", 12.0, tcr=0.7, wall_s=2.0),
+        rec("N80", "i2", "B", 9.0, tcr=0.6, wall_s=5.0, feasible=False),
+        rec("N100", "j1", "A", 15.0, n=100),
+        rec("N100", "j1", "B", 20.0, n=100),
+    ]
+
+
+def test_factorial_table_gap_time_tcr_va():
+    """Per set: mean Obj, gap to the set's best mean, mean time, TCR %, VA % = 100 - TCR %, feasible count."""
+    markdown, rows = factorial_table(two_planner_records())
+    methods = {(r["set"], r["planner"]): r for r in rows if r["row"] == "method"}
+    a, b = methods["N80", "A"], methods["N80", "B"]
+    assert (a["obj"], a["gap_pct"], a["time_s"], a["runs"], a["feasible"]) == (11.0, 0.0, 1.5, 2, 2)
+    # B: gap (11 - 8.5) / 11 * 100 = 22.727...; TCR (0.4 + 0.6) / 2 = 50%; VA 50%; 1 of 2 feasible.
+    assert b["obj"] == pytest.approx(8.5) and b["gap_pct"] == pytest.approx(22.7272727)
+    assert (b["time_s"], b["tcr_pct"], b["va_pct"], b["feasible"]) == (4.0, pytest.approx(50.0), pytest.approx(50.0), 1)
+    assert (a["tcr_pct"], a["va_pct"]) == (pytest.approx(60.0), pytest.approx(40.0))
+    # The gap is relative to each set's own best: in N100, A trails B by (20 - 15) / 20 = 25%.
+    assert methods["N100", "A"]["gap_pct"] == pytest.approx(25.0) and methods["N100", "B"]["gap_pct"] == 0.0
+    assert "### N80 (N = 10, 2 instances)" in markdown and "### N100 (N = 100, 1 instance)" in markdown
+    assert "| B | 8.50 | 22.73 | 4.00 | 50.0 | 50.0 | 1/2 |" in markdown
+    assert "Paired" not in markdown
+
+
+def test_factorial_table_pairs_wilcoxon_and_ci():
+    """A pair gets the Wilcoxon p on paired objectives and each planner's 95% CI (Tables 7-8)."""
+    markdown, rows = factorial_table(two_planner_records(), pairs=[("A", "B")])
+    pair = next(r for r in rows if r["row"] == "pair" and r["set"] == "N80")
+    # Differences [2, 3]: exact two-sided p = 2 * P(W+ = 0) = 2 / 4 = 0.5.
+    assert (pair["pairs"], pair["statistic"], pair["p_value"]) == (2, 0.0, pytest.approx(0.5))
+    # A: 11 ± 1.96 * sqrt(2) / sqrt(2) = [9.04, 12.96]; B: 8.5 ± 1.96 * 0.7071 / 1.4142 = [7.52, 9.48].
+    assert (pair["mean_a"], pair["ci_a_low"], pair["ci_a_high"]) == pytest.approx((11.0, 9.04, 12.96))
+    assert (pair["mean_b"], pair["ci_b_low"], pair["ci_b_high"]) == pytest.approx((8.5, 7.52, 9.48))
+    assert "| N80 | A vs. B | 2 | 0.5000 | 11.00 [9.04, 12.96] | 8.50 [7.52, 9.48] |" in markdown
+    # One pair in N100: a single CI collapses to the mean.
+    one = next(r for r in rows if r["row"] == "pair" and r["set"] == "N100")
+    assert (one["pairs"], one["ci_a_low"], one["ci_a_high"]) == (1, 15.0, 15.0)
+
+
+def test_factorial_table_pair_with_missing_planner():
+    """A pair naming a planner absent from a set has no pairs and NaN statistics."""
+    _, rows = factorial_table(two_planner_records(), pairs=[("A", "C")])
+    pair = next(r for r in rows if r["row"] == "pair")
+    assert pair["pairs"] == 0 and math.isnan(pair["p_value"])
+
+
+# -- Chao gap ---------------------------------------------------------------------------------
+def chao_records():
+    """Planner X on three instances (gaps 20%, 0%, 0%); planner Y beats the BKS of p1.2.b."""
+    return [
+        rec("p1", "p1.2.b", "X", 12.0),
+        rec("p1", "p1.2.a", "X", 0.0),
+        rec("p2", "p2.3.c", "X", 20.0),
+        rec("p1", "p1.2.b", "Y", 16.0),
+        rec("p1", "p9.9.z", "Y", 5.0),
+    ]
+
+
+def test_chao_gap_per_instance_and_by_set():
+    """Gap = (bks - prize) / bks * 100 (0 when both are 0), averaged by set and overall."""
+    bks = {"p1.2.a": 0.0, "p1.2.b": 15.0, "p2.3.c": 20.0}
+    markdown, rows = chao_table(chao_records(), bks)
+    gaps = {(r["instance"], r["planner"]): r["gap_pct"] for r in rows if r["row"] == "instance"}
+    assert gaps["p1.2.b", "X"] == pytest.approx(20.0)  # (15 - 12) / 15
+    assert gaps["p1.2.a", "X"] == 0.0
+    assert gaps["p1.2.b", "Y"] == pytest.approx(-100 / 15)  # 16 > 15: a negative gap
+    summary = {(r["set"], r["planner"]): r for r in rows if r["row"] == "summary"}
+    assert summary["p1", "X"]["mean_gap_pct"] == pytest.approx(10.0)
+    assert summary["p2", "X"]["mean_gap_pct"] == 0.0
+    assert summary["all", "X"]["mean_gap_pct"] == pytest.approx(20 / 3)
+    assert (summary["all", "X"]["matched"], summary["all", "X"]["max_gap_pct"]) == (2, pytest.approx(20.0))
+    assert "| p1 | X | 2 | 10.00 | 20.00 | 1 | 2/2 | 1.00 |" in markdown
+    # Instances come in natural order, p1.2.a before p1.2.b.
+    assert [r["instance"] for r in rows if r["row"] == "instance" and r["planner"] == "X"] == [
+        "p1.2.a",
+        "p1.2.b",
+        "p2.3.c",
+    ]
+
+
+def test_chao_notes_prize_above_bks_and_missing_bks():
+    """A prize above the BKS and an instance without a BKS are both noted."""
+    markdown, _ = chao_table(chao_records(), {"p1.2.a": 0.0, "p1.2.b": 15.0, "p2.3.c": 20.0})
+    assert "p1.2.b: Y prize 16 > BKS 15 (feasible)" in markdown
+    assert "no BKS for 1 instance(s), left out of the means: p9.9.z" in markdown

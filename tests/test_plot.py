@@ -1,0 +1,41 @@
+"""Spec tests for models.plot: a plan drawn as a PNG (the paper's Figures 5-8)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from models.generate import GeneratorConfig, generate
+from models.io import read_chao
+from models.plot import plot_plan
+from models.problem import Plan
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def assert_png(path) -> None:
+    """The file exists, is non-empty and starts with the PNG signature."""
+    data = path.read_bytes()
+    assert len(data) > 1000
+    assert data[:8] == PNG_SIGNATURE
+
+
+def test_plot_plan_writes_png(tmp_path, line3):
+    """A plan with a served, an unserved target and an idle UAV is drawn to a valid PNG."""
+    plan = Plan(((0, 1), ()), "fixed")
+    plot_plan(line3, plan, tmp_path / "line3.png")
+    assert_png(tmp_path / "line3.png")
+
+
+def test_plot_generated_instance_with_custom_title(tmp_path):
+    """A generated instance (one depot base, six UAVs) draws with a given title."""
+    instance = generate(GeneratorConfig(num_targets=40, num_uavs=6), np.random.default_rng(1), name="g40")
+    routes = tuple(tuple(range(k, 40, 12)) for k in range(6))  # targets k, k + 12, ...: a few each, some unserved
+    plot_plan(instance, Plan(routes, "stripes"), tmp_path / "g40.png", title="stripes demo")
+    assert_png(tmp_path / "g40.png")
+
+
+def test_plot_chao_instance_with_separate_start_and_end(tmp_path, chao_dir):
+    """A Chao instance (start base != end base, unbounded capacity) draws to a valid PNG."""
+    instance = read_chao(chao_dir / "instances" / "p1.2.b.txt")
+    plot_plan(instance, Plan.empty(instance, "empty"), tmp_path / "p1.png")
+    assert_png(tmp_path / "p1.png")
