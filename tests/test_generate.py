@@ -12,11 +12,11 @@ def test_paper_distribution_ranges():
     """q in [0.05, 0.15], p in [0.5, 1.5], Q in [1.2, 2.4], L in [1.5, 2.5], points in the unit square."""
     for inst in generate_set(GeneratorConfig(num_targets=300, num_uavs=9), count=3):
         assert inst.num_targets == 300 and inst.num_uavs == 9
-        assert 0.05 <= inst.demand.min() and inst.demand.max() <= 0.15
-        assert 0.5 <= inst.prize.min() and inst.prize.max() <= 1.5
-        assert 1.2 <= inst.capacity.min() and inst.capacity.max() <= 2.4
-        assert 1.5 <= inst.range.min() and inst.range.max() <= 2.5
-        assert (0 <= inst.xy).all() and (inst.xy <= 1).all()
+        assert inst.demand.min() >= 0.05 and inst.demand.max() <= 0.15
+        assert inst.prize.min() >= 0.5 and inst.prize.max() <= 1.5
+        assert inst.capacity.min() >= 1.2 and inst.capacity.max() <= 2.4
+        assert inst.range.min() >= 1.5 and inst.range.max() <= 2.5
+        assert (inst.xy >= 0).all() and (inst.xy <= 1).all()
         assert (inst.alpha, inst.beta) == (0.01, 0.1)
 
 

@@ -45,22 +45,30 @@ def get_planner(name: str) -> Planner:
     return factory()
 
 
-def _register_classical() -> None:
-    from .allocation import KMeansAllocator, RandomAllocator
-    from .alns_router import ALNSRouter
+def _hierarchical(allocator: str, router: str) -> Planner:
+    """``<allocator>+<router>``: imports only the modules that planner needs."""
     from .hierarchical import AllocateThenRoute
-    from .ortools_router import ORToolsRouter
+
+    if allocator == "kmeans":
+        from .allocation import KMeansAllocator as allocator_cls
+    else:
+        from .allocation import RandomAllocator as allocator_cls
+    if router == "alns":
+        from .alns_router import ALNSRouter as router_cls
+    else:
+        from .ortools_router import ORToolsRouter as router_cls
+    return AllocateThenRoute(allocator=allocator_cls(), router=router_cls())
+
+
+def _pyvrp() -> Planner:
     from .pyvrp_planner import PyVRPPlanner
 
-    allocators = {"random": RandomAllocator, "kmeans": KMeansAllocator}
-    routers = {"alns": ALNSRouter, "ortools": ORToolsRouter}
-    for a_name, allocator in allocators.items():
-        for r_name, router in routers.items():
-            register(
-                f"{a_name}+{r_name}",
-                lambda a=allocator, r=router: AllocateThenRoute(allocator=a(), router=r()),
-            )
-    register("pyvrp", PyVRPPlanner)
+    return PyVRPPlanner()
 
 
-_register_classical()
+# Factories import their solver modules when called, so `import models.planners`
+# stays light and a planner's import cost is paid before its clock starts.
+for _allocator in ("random", "kmeans"):
+    for _router in ("alns", "ortools"):
+        register(f"{_allocator}+{_router}", lambda a=_allocator, r=_router: _hierarchical(a, r))
+register("pyvrp", _pyvrp)

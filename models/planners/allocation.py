@@ -8,6 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
+from sklearn.cluster import KMeans
 
 from ..problem import Instance
 from .base import VIRTUAL_AGENT
@@ -77,9 +79,6 @@ class KMeansAllocator:
 
     def allocate(self, instance: Instance, rng: np.random.Generator) -> np.ndarray:
         """Labels, shape (N,), one cluster per UAV."""
-        from scipy.optimize import linear_sum_assignment
-        from sklearn.cluster import KMeans
-
         n = instance.num_targets
         num_clusters = min(instance.num_uavs, n)
         if num_clusters == 0:

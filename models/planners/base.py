@@ -9,13 +9,14 @@ hierarchical planner (the paper's factorial design, Section 5.2) is an
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from ..problem import Instance, Plan, violations
 
-__all__ = ["VIRTUAL_AGENT", "Allocator", "Deadline", "Planner", "Router", "feasible_routes"]
+__all__ = ["VIRTUAL_AGENT", "Allocator", "BatchRouter", "Deadline", "Planner", "Router", "feasible_routes"]
 
 #: Allocation label of a target given to the virtual agent (rejected).
 VIRTUAL_AGENT = -1
@@ -53,6 +54,18 @@ class Router(Protocol):
 
     def route(self, instance: Instance, uav: int, targets: np.ndarray, time_limit: float, seed: int) -> tuple[int, ...]:
         """Target indices (a subset of ``targets``) in visiting order."""
+
+
+@runtime_checkable
+class BatchRouter(Protocol):
+    """A router that routes several UAVs of one instance in one call (e.g. one batched network pass)."""
+
+    name: str
+
+    def route_batch(
+        self, instance: Instance, jobs: Sequence[tuple[int, np.ndarray]], time_limit: float, seed: int
+    ) -> list[tuple[int, ...]]:
+        """One route per ``(uav, targets)`` job, in job order, each as :meth:`Router.route` would give."""
 
 
 class Deadline:

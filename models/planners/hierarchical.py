@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..problem import Instance, Plan
-from .base import Allocator, Deadline, Router, feasible_routes
+from .base import Allocator, BatchRouter, Deadline, Router, feasible_routes
 
 __all__ = ["AllocateThenRoute"]
 
@@ -21,7 +21,8 @@ class AllocateThenRoute:
 
     Targets given to the virtual agent, and targets a router leaves out, stay
     unserved. The time left is shared evenly over the UAVs still to route, so
-    time a router does not use passes to the next one.
+    time a router does not use passes to the next one. A :class:`BatchRouter`
+    routes all UAVs in one call instead.
     """
 
     allocator: Allocator
@@ -39,14 +40,21 @@ class AllocateThenRoute:
         # 1. Allocation: one label per target, -1 for the virtual agent.
         labels = self.allocator.allocate(instance, rng)
         route_seeds = rng.integers(2**31 - 1, size=instance.num_uavs)
-        # 2. Routing: each UAV over its own targets, sharing the time left.
-        routes = []
-        for k in range(instance.num_uavs):
-            targets = np.flatnonzero(labels == k)
-            share = deadline.left() * _TIME_SAFETY / (instance.num_uavs - k)
-            if targets.size == 0 or share <= 0.0:
-                routes.append(())
-                continue
-            routes.append(self.router.route(instance, k, targets, share, int(route_seeds[k])))
+        # 2. Routing: each UAV over its own targets -- in one call for a batch router,
+        #    else one UAV at a time, sharing the time left.
+        jobs = [(k, np.flatnonzero(labels == k)) for k in range(instance.num_uavs)]
+        if isinstance(self.router, BatchRouter):
+            busy = [(k, targets) for k, targets in jobs if targets.size]
+            routed = self.router.route_batch(instance, busy, deadline.left() * _TIME_SAFETY, int(route_seeds[0]))
+            by_uav = dict(zip((k for k, _ in busy), routed, strict=True))
+            routes = [by_uav.get(k, ()) for k in range(instance.num_uavs)]
+        else:
+            routes = []
+            for k, targets in jobs:
+                share = deadline.left() * _TIME_SAFETY / (instance.num_uavs - k)
+                if targets.size == 0 or share <= 0.0:
+                    routes.append(())
+                else:
+                    routes.append(self.router.route(instance, k, targets, share, int(route_seeds[k])))
         # 3. The plan, with every route rechecked in real arithmetic.
         return Plan(feasible_routes(instance, routes), self.name, deadline.elapsed())

@@ -1,0 +1,269 @@
+"""An ALNS router: one UAV's prize-collecting route by adaptive large neighbourhood search.
+
+The sub-problem (the Router half of a hierarchical planner, Section 5.2) is a
+single-vehicle orienteering problem with capacity: choose and order a subset S of
+the candidate targets to maximise
+
+    sum_{i in S} p_i - alpha * L(route),   subject to  sum_{i in S} q_i <= Q_k,  L(route) <= L_k,
+
+where L is the length start base -> targets -> end base (0 for an empty route).
+Search: a greedy ratio construction, then the ``alns`` package (Ropke & Pisinger
+2006) with three destroy operators (random, worst, string removal), two repair
+operators (greedy and noisy ratio insertion, each followed by 2-opt), roulette-wheel
+operator selection and record-to-record travel acceptance.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+from alns import ALNS
+from alns.accept import RecordToRecordTravel
+from alns.select import RouletteWheel
+
+from ..problem import Instance, route_length
+from .base import Deadline
+
+__all__ = ["ALNSRouter"]
+
+#: Length weight used when alpha == 0 (prize-only TOP), so ties go to shorter routes.
+_TIE_BREAK = 1e-6
+
+
+@dataclass(frozen=True)
+class _Context:
+    """The sub-problem in local numbering: candidates 0..m-1, start base m, end base m+1."""
+
+    dist: np.ndarray  # [m + 2, m + 2]
+    prize: np.ndarray  # [m]
+    demand: np.ndarray  # [m]
+    capacity: float
+    limit: float  # range minus a float margin, used for insertion checks
+    weight: float  # cost per unit length in the objective
+
+    @property
+    def start(self) -> int:
+        return len(self.prize)
+
+    @property
+    def end(self) -> int:
+        return len(self.prize) + 1
+
+
+class _State:
+    """A route (local indices, visiting order) with its length, load and objective (to minimise)."""
+
+    __slots__ = ("ctx", "length", "load", "route", "value")
+
+    def __init__(self, ctx: _Context, route: tuple[int, ...]) -> None:
+        self.ctx, self.route = ctx, route
+        idx = np.asarray(route, dtype=int)
+        nodes = np.concatenate([[ctx.start], idx, [ctx.end]])
+        self.length = float(ctx.dist[nodes[:-1], nodes[1:]].sum()) if route else 0.0
+        self.load = float(ctx.demand[idx].sum())
+        self.value = -(float(ctx.prize[idx].sum()) - ctx.weight * self.length)
+
+    def objective(self) -> float:
+        """Negated sub-problem objective: -(prize - weight * length)."""
+        return self.value
+
+
+class _Budget:
+    """Stop criterion: the first of ``max_iterations`` iterations and the wall-clock deadline."""
+
+    def __init__(self, max_iterations: int, deadline: Deadline) -> None:
+        self.max_iterations, self.deadline, self.iterations = max_iterations, deadline, 0
+
+    def __call__(self, rng: np.random.Generator, best: _State, current: _State) -> bool:
+        if self.iterations >= self.max_iterations or self.deadline.left() <= 0:
+            return True
+        self.iterations += 1
+        return False
+
+
+def _insert(ctx: _Context, route: list[int], rng: np.random.Generator | None, noise: float) -> list[int]:
+    """Greedy ratio insertion: repeatedly add the candidate with the best prize / detour ratio.
+
+    Each step scores every (unrouted candidate, route edge) pair at once: the detour of
+    target u between a and b is d(a, u) + d(u, b) - d(a, b) (d(a, b) counts 0 on the
+    empty route, which has length 0). Insertions must keep load <= Q and length <= L
+    and gain prize - weight * detour > 0. With ``rng`` the ratios are scaled by U(1 - noise, 1 + noise).
+    """
+    dist, in_route = ctx.dist, np.zeros(len(ctx.prize), dtype=bool)
+    in_route[route] = True
+    load = float(ctx.demand[route].sum())
+    while True:
+        nodes = np.array([ctx.start, *route, ctx.end])
+        length = float(dist[nodes[:-1], nodes[1:]].sum()) if route else 0.0
+        cand = np.flatnonzero(~in_route & (load + ctx.demand <= ctx.capacity))
+        if cand.size == 0:
+            return route
+        base = dist[nodes[:-1], nodes[1:]] if route else np.zeros(1)
+        detour = dist[cand[:, None], nodes[None, :-1]] + dist[cand[:, None], nodes[None, 1:]] - base  # [U, P]
+        detour[length + detour > ctx.limit] = np.inf
+        pos = detour.argmin(axis=1)
+        best = detour[np.arange(cand.size), pos]
+        ok = np.isfinite(best) & (ctx.prize[cand] - ctx.weight * best > 0)
+        if not ok.any():
+            return route
+        ratio = np.where(ok, ctx.prize[cand] / (np.maximum(best, 0.0) + 1e-9), -np.inf)
+        if rng is not None:
+            ratio = ratio * rng.uniform(1.0 - noise, 1.0 + noise, size=ratio.size)
+        j = int(ratio.argmax())
+        route.insert(int(pos[j]), int(cand[j]))
+        in_route[cand[j]] = True
+        load += float(ctx.demand[cand[j]])
+
+
+def _two_opt(ctx: _Context, route: list[int]) -> tuple[list[int], bool]:
+    """Best-improvement 2-opt with fixed bases; returns the route and whether it got shorter."""
+    improved = False
+    while len(route) >= 2:
+        nodes = np.array([ctx.start, *route, ctx.end])
+        a, b = nodes[:-1], nodes[1:]
+        # Reversing route between edges i and j (i < j) swaps (a_i b_i), (a_j b_j) for (a_i a_j), (b_i b_j).
+        delta = ctx.dist[a[:, None], a[None, :]] + ctx.dist[b[:, None], b[None, :]]
+        delta -= ctx.dist[a, b][:, None] + ctx.dist[a, b][None, :]
+        delta = np.triu(delta, k=1)
+        i, j = np.unravel_index(int(delta.argmin()), delta.shape)
+        if delta[i, j] >= -1e-12:
+            break
+        route[i:j] = route[i:j][::-1]
+        improved = True
+    return route, improved
+
+
+def _repair(state: _State, rng: np.random.Generator | None, noise: float) -> _State:
+    """Insert greedily, shorten with 2-opt, and insert again into the freed range."""
+    route = _insert(state.ctx, list(state.route), rng, noise)
+    route, shorter = _two_opt(state.ctx, route)
+    if shorter:
+        route = _insert(state.ctx, route, rng, noise)
+    return _State(state.ctx, tuple(route))
+
+
+@dataclass(frozen=True)
+class ALNSRouter:
+    """Route one UAV over its candidate targets by ALNS (the ``alns`` package).
+
+    Parameters
+    ----------
+    name
+        Label of the router in plans and tables.
+    max_iterations
+        ALNS iteration cap; with it binding (not the clock) the route depends only on the seed.
+    destroy_fraction
+        Largest share of the route's visits one destroy step removes, in (0, 1].
+    noise
+        Relative noise U(1 - noise, 1 + noise) on insertion ratios of the noisy repair, in [0, 1].
+    start_threshold
+        Record-to-record travel: a candidate is accepted when at most this many mean candidate
+        prizes worse than the best; falls linearly to 0 over ``max_iterations``.
+    """
+
+    name: str = "alns"
+    max_iterations: int = 2000
+    destroy_fraction: float = 1.0
+    noise: float = 0.8
+    start_threshold: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.max_iterations, numbers.Integral) and self.max_iterations > 0):
+            raise ValueError("max_iterations must be positive.")
+        if not 0 < self.destroy_fraction <= 1:
+            raise ValueError("destroy_fraction must be in (0, 1].")
+        if not 0 <= self.noise <= 1:
+            raise ValueError("noise must be in [0, 1].")
+        if not self.start_threshold >= 0:
+            raise ValueError("start_threshold must be >= 0.")
+
+    def route(self, instance: Instance, uav: int, targets: np.ndarray, time_limit: float, seed: int) -> tuple[int, ...]:
+        """A feasible route of UAV ``uav`` over a subset of ``targets`` within ``time_limit`` seconds.
+
+        Returns global target indices in visiting order; ``()`` when no candidate fits.
+        """
+        deadline = Deadline(time_limit)
+        ctx, ids = _context(instance, uav, np.asarray(targets, dtype=int).reshape(-1))
+        if ids.size == 0:
+            return ()
+        initial = _repair(_State(ctx, ()), None, 0.0)
+        best = self._search(ctx, initial, deadline, np.random.default_rng(seed)) if initial.route else initial
+        for state in (best, initial):
+            route = tuple(int(ids[i]) for i in state.route)
+            load = float(instance.demand[list(route)].sum())
+            if load <= instance.capacity[uav] and route_length(instance, uav, route) <= instance.range[uav]:
+                return route
+        return ()
+
+    def _search(self, ctx: _Context, initial: _State, deadline: Deadline, rng: np.random.Generator) -> _State:
+        """Run ALNS from ``initial`` until the iteration cap or the deadline."""
+        alns = ALNS(rng)
+        for destroy in (self._random_removal, self._worst_removal, self._string_removal):
+            alns.add_destroy_operator(destroy)
+        alns.add_repair_operator(lambda state, rng: _repair(state, None, 0.0), name="greedy")
+        alns.add_repair_operator(lambda state, rng: _repair(state, rng, self.noise), name="noisy")
+        select = RouletteWheel([25.0, 5.0, 1.0, 0.0], decay=0.8, num_destroy=3, num_repair=2)
+        threshold = self.start_threshold * float(ctx.prize.mean())
+        accept = RecordToRecordTravel(threshold, 0.0, threshold / self.max_iterations, method="linear")
+        result = alns.iterate(initial, select, accept, _Budget(self.max_iterations, deadline))
+        return result.best_state
+
+    def _count(self, state: _State, rng: np.random.Generator) -> int:
+        """How many visits one destroy step removes: uniform in 1..ceil(fraction * |route|)."""
+        return int(rng.integers(1, max(1, math.ceil(self.destroy_fraction * len(state.route))) + 1))
+
+    def _random_removal(self, state: _State, rng: np.random.Generator) -> _State:
+        """Remove a uniformly random set of visits."""
+        if not state.route:
+            return state
+        drop = set(rng.choice(len(state.route), size=self._count(state, rng), replace=False).tolist())
+        return _State(state.ctx, tuple(t for k, t in enumerate(state.route) if k not in drop))
+
+    def _worst_removal(self, state: _State, rng: np.random.Generator) -> _State:
+        """Remove the visits with the lowest prize per detour saved (ratios noised by U(0.8, 1.2))."""
+        if not state.route:
+            return state
+        ctx, route = state.ctx, np.asarray(state.route)
+        nodes = np.array([ctx.start, *state.route, ctx.end])
+        saved = ctx.dist[nodes[:-2], route] + ctx.dist[route, nodes[2:]] - ctx.dist[nodes[:-2], nodes[2:]]
+        if len(route) == 1:
+            saved = np.array([state.length])
+        ratio = ctx.prize[route] / (np.maximum(saved, 0.0) + 1e-9) * rng.uniform(0.8, 1.2, size=len(route))
+        drop = set(np.argsort(ratio, kind="stable")[: self._count(state, rng)].tolist())
+        return _State(ctx, tuple(t for k, t in enumerate(state.route) if k not in drop))
+
+    def _string_removal(self, state: _State, rng: np.random.Generator) -> _State:
+        """Remove a string of consecutive visits starting at a random position."""
+        if not state.route:
+            return state
+        count = self._count(state, rng)
+        first = int(rng.integers(0, len(state.route) - count + 1))
+        return _State(state.ctx, state.route[:first] + state.route[first + count :])
+
+
+def _context(instance: Instance, uav: int, targets: np.ndarray) -> tuple[_Context, np.ndarray]:
+    """The local sub-problem of UAV ``uav`` and the global ids of its usable candidates.
+
+    Duplicates are merged, and candidates that cannot be served alone (demand above the
+    capacity, or start -> target -> end longer than the range) are dropped.
+    """
+    s, e = instance.start_node(uav), instance.end_node(uav)
+    ids = np.unique(targets)
+    capacity, range_ = float(instance.capacity[uav]), float(instance.range[uav])
+    limit = range_ - 1e-12 * max(1.0, range_)
+    alone = instance.dist[s, ids] + instance.dist[ids, e] if ids.size else np.zeros(0)
+    ids = ids[(instance.demand[ids] <= capacity) & (alone <= limit)]
+    nodes = np.concatenate([ids, [s, e]])
+    alpha = instance.alpha
+    ctx = _Context(
+        dist=instance.dist[np.ix_(nodes, nodes)],
+        prize=instance.prize[ids],
+        demand=instance.demand[ids],
+        capacity=capacity,
+        limit=limit,
+        weight=alpha if alpha > 0 else _TIE_BREAK,
+    )
+    return ctx, ids

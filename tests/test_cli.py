@@ -1,0 +1,95 @@
+"""The uavplan command line: solve / generate / plot end to end, and one-line errors for bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from app.cli import main
+from models.io import read_instance, read_plan
+from models.problem import evaluate, violations
+
+BAD = Path(__file__).parent / "data" / "bad"
+
+
+@pytest.fixture
+def generated(tmp_path) -> Path:
+    """One generated N = 300, K = 6 instance file."""
+    assert main(["generate", "--targets", "300", "--uavs", "6", "--count", "1", "-o", str(tmp_path)]) == 0
+    return next(tmp_path.glob("*.json"))
+
+
+@pytest.mark.parametrize("name", ["random+alns", "random+ortools", "kmeans+alns", "kmeans+ortools", "pyvrp"])
+def test_solve_writes_a_feasible_plan_whose_objective_is_evaluate(generated, tmp_path, name):
+    """`uavplan solve` writes a feasible plan whose objective equals evaluate()."""
+    out = tmp_path / f"{name}.json"
+    assert main(["solve", str(generated), "--planner", name, "--time-limit", "1.5", "-o", str(out)]) == 0
+    instance, plan = read_instance(generated), read_plan(out)
+    assert violations(instance, plan) == []
+    assert json.loads(out.read_text())["objective"] == evaluate(instance, plan).objective
+    assert plan.wall_s <= 1.5 + 0.5
+
+
+def test_solve_in_a_fresh_process_keeps_its_time_limit(generated, tmp_path):
+    """A whole `uavplan solve` process, start-up included, ends within the limit plus a few seconds."""
+    start = time.perf_counter()
+    result = subprocess.run(
+        [sys.executable, "-m", "app.cli", "solve", str(generated), "--planner", "kmeans+ortools",
+         "--time-limit", "2", "-o", str(tmp_path / "p.json")],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert time.perf_counter() - start < 2 + 5
+    assert "objective" in result.stdout
+
+
+def test_solve_reads_chao_files(chao_dir, tmp_path):
+    """A Chao TOP file is accepted directly and scored by prize alone."""
+    path = chao_dir / "instances" / "p2.2.a.txt"
+    out = tmp_path / "p.json"
+    assert main(["solve", str(path), "--planner", "kmeans+ortools", "--time-limit", "1", "-o", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["objective"] == data["prize"]
+
+
+def test_plot_draws_a_png(generated, tmp_path):
+    """`uavplan plot` writes a PNG of a plan."""
+    plan, png = tmp_path / "plan.json", tmp_path / "routes.png"
+    assert main(["solve", str(generated), "--planner", "kmeans+alns", "--time-limit", "1", "-o", str(plan)]) == 0
+    assert main(["plot", str(plan), "--instance", str(generated), "-o", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["solve", str(BAD / "PrizeNegative.json")], "targets[0].prize: must be >= 0, got -1"),
+        (["solve", str(BAD / "ChaoPointShort.txt")], "point line 2 needs 'x y score'"),
+        (["solve", "does-not-exist.json"], "cannot read"),
+        (["solve", str(BAD / "FleetEmpty.json"), "--planner", "nope"], "fleet: expected a non-empty list"),
+    ],
+    ids=["negative-prize", "chao-short-line", "missing-file", "empty-fleet"],
+)
+def test_bad_input_is_one_line_and_exit_2(capsys, argv, message):
+    """Bad input ends with one `uavplan: error:` line naming the problem, exit status 2, no traceback."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("uavplan: error: ") and message in err and err.count("\n") == 1
+
+
+def test_unknown_planner_lists_the_known_ones(generated, capsys):
+    """An unknown planner name is an error that lists the registered names."""
+    assert main(["solve", str(generated), "--planner", "nope"]) == 2
+    assert "unknown planner 'nope' (known: " in capsys.readouterr().err
+
+
+def test_bad_time_limit_is_rejected_by_the_parser(generated):
+    """A non-positive time limit is refused before anything runs."""
+    with pytest.raises(SystemExit) as info:
+        main(["solve", str(generated), "--time-limit", "0"])
+    assert info.value.code == 2

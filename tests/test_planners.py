@@ -1,0 +1,107 @@
+"""Every registered planner: feasible plans within the time limit, and the same plan for the same seed."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from models.generate import GeneratorConfig, generate_set
+from models.planners import get_planner, planner_names
+from models.planners.allocation import KMeansAllocator, RandomAllocator
+from models.planners.alns_router import ALNSRouter
+from models.planners.hierarchical import AllocateThenRoute
+from models.planners.ortools_router import ORToolsRouter
+from models.planners.pyvrp_planner import PyVRPPlanner
+from models.problem import Instance, evaluate, violations
+
+CLASSICAL = ["random+alns", "random+ortools", "kmeans+alns", "kmeans+ortools", "pyvrp"]
+#: What a planner may overrun its limit by inside one process (imports and model building are counted).
+OVERRUN_S = 0.5
+
+
+def test_registry_holds_the_factorial_design():
+    """The paper's classical factorial combinations and PyVRP are registered by name."""
+    assert set(CLASSICAL) <= set(planner_names())
+    assert [get_planner(name).name for name in CLASSICAL] == CLASSICAL
+    with pytest.raises(KeyError, match="unknown planner 'nope'"):
+        get_planner("nope")
+
+
+@st.composite
+def small_instances(draw) -> Instance:
+    """Random instances up to 25 targets and 3 UAVs, with tight and loose capacities and ranges."""
+    n = draw(st.integers(0, 25))
+    k = draw(st.integers(1, 3))
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    same_base = draw(st.booleans())
+    return Instance(
+        depot=rng.uniform(0, 1, 2),
+        xy=rng.uniform(0, 1, (n, 2)),
+        prize=rng.uniform(0, 2, n),
+        demand=rng.uniform(0, 0.5, n),
+        capacity=rng.uniform(0.05, 3, k),
+        range=rng.uniform(0, 3, k),
+        start=None if same_base else rng.uniform(0, 1, (k, 2)),
+        end=None if same_base else rng.uniform(0, 1, (k, 2)),
+        alpha=draw(st.sampled_from([0.0, 0.01, 0.5])),
+        beta=0.1,
+    )
+
+
+@pytest.mark.parametrize("name", CLASSICAL)
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+@given(instance=small_instances())
+def test_plans_are_feasible_and_on_time(name, instance):
+    """On any instance, a planner's plan breaks no constraint and comes within its time limit."""
+    planner = get_planner(name)
+    limit = 0.3
+    start = time.perf_counter()
+    plan = planner.solve(instance, limit, seed=1)
+    elapsed = time.perf_counter() - start
+    assert violations(instance, plan) == []
+    assert elapsed <= limit + OVERRUN_S
+    assert plan.planner == name
+
+
+@pytest.mark.parametrize("name", CLASSICAL)
+def test_paper_scale_plan_is_feasible_and_serves_targets(name):
+    """At N = 200, K = 6 every planner returns a feasible plan that serves a good share of targets."""
+    instance = generate_set(GeneratorConfig(num_targets=200, num_uavs=6), 1)[0]
+    start = time.perf_counter()
+    plan = get_planner(name).solve(instance, 2.0, seed=0)
+    assert time.perf_counter() - start <= 2.0 + OVERRUN_S
+    assert violations(instance, plan) == []
+    ev = evaluate(instance, plan)
+    # Ranges of 1.5-2.5 in the unit square let even a random allocation serve > 10% of 200 targets.
+    assert ev.served > 20 and ev.objective > 10
+
+
+DETERMINISTIC = {
+    "random+alns": AllocateThenRoute(RandomAllocator(), ALNSRouter(max_iterations=150)),
+    "kmeans+alns": AllocateThenRoute(KMeansAllocator(), ALNSRouter(max_iterations=150)),
+    "kmeans+ortools": AllocateThenRoute(KMeansAllocator(), ORToolsRouter(max_solutions=30)),
+    "pyvrp": PyVRPPlanner(max_iterations=300),
+}
+
+
+@pytest.mark.parametrize("name", sorted(DETERMINISTIC))
+def test_same_seed_same_plan(name):
+    """With the work limit binding before the clock, the same seed gives the same plan."""
+    instance = generate_set(GeneratorConfig(num_targets=80, num_uavs=6), 1, seed=7)[0]
+    planner = DETERMINISTIC[name]
+    first = planner.solve(instance, 30.0, seed=5)
+    second = planner.solve(instance, 30.0, seed=5)
+    assert first.routes == second.routes
+    assert violations(instance, first) == []
+
+
+def test_different_seeds_give_different_random_allocations():
+    """The seed drives the random allocator: two seeds, two different plans."""
+    instance = generate_set(GeneratorConfig(num_targets=80, num_uavs=6), 1)[0]
+    planner = DETERMINISTIC["random+alns"]
+    assert planner.solve(instance, 30.0, seed=1).routes != planner.solve(instance, 30.0, seed=2).routes
