@@ -109,9 +109,10 @@ def _insert(ctx: _Context, route: list[int], rng: np.random.Generator | None, no
         ok = np.isfinite(best) & (ctx.prize[cand] - ctx.weight * best > 0)
         if not ok.any():
             return route
-        ratio = np.where(ok, ctx.prize[cand] / (np.maximum(best, 0.0) + 1e-9), -np.inf)
+        ratio = ctx.prize[cand] / (np.maximum(best, 0.0) + 1e-9)
         if rng is not None:
             ratio = ratio * rng.uniform(1.0 - noise, 1.0 + noise, size=ratio.size)
+        ratio[~ok] = -np.inf
         j = int(ratio.argmax())
         route.insert(int(pos[j]), int(cand[j]))
         in_route[cand[j]] = True
