@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -93,6 +94,7 @@ class PyVRPPlanner:
         """
         deadline = Deadline(time_limit)  # the import counts too: the first one takes ~0.1 s
         import pyvrp
+        from pyvrp.exceptions import PenaltyBoundWarning
         from pyvrp.stop import MaxIterations, MultipleCriteria
 
         if instance.num_targets == 0:
@@ -101,7 +103,11 @@ class PyVRPPlanner:
         stop = _Until(deadline.at - _MARGIN_S - _MARGIN_SHARE * time_limit)
         if self.max_iterations is not None:
             stop = MultipleCriteria([stop, MaxIterations(self.max_iterations)])
-        result = pyvrp.solve(data, stop, seed=seed, collect_stats=False, display=False)
+        with warnings.catch_warnings():
+            # PyVRP warns when its penalty on excess distance hits its bound (large prize
+            # weights on Chao files); the plan is rechecked below, so the warning is noise here.
+            warnings.simplefilter("ignore", category=PenaltyBoundWarning)
+            result = pyvrp.solve(data, stop, seed=seed, collect_stats=False, display=False)
         # Vehicle type k is UAV k; client i is target i. Rounding is conservative, so a
         # feasible PyVRP solution should need no repair; an infeasible one gets repaired.
         routes = [()] * instance.num_uavs
