@@ -33,11 +33,28 @@ def test_kmeans_matches_the_heavy_cluster_to_the_big_uav():
     np.testing.assert_array_equal(labels, [1] * 10 + [0, 0])
 
 
-def test_kmeans_rejects_a_cluster_no_uav_can_reach():
-    """A cluster beyond every UAV's range goes to the virtual agent."""
-    inst = two_neighbourhoods().replace(range=np.array([0.2, 0.2]))
+def test_kmeans_rejects_targets_no_uav_can_reach():
+    """A target beyond every UAV's out-and-back range, or heavier than every UAV, goes to the virtual agent."""
+    # Depot (0, 0), range 1: T0 (0.1, 0) and T1 (0.2, 0) are 0.2 and 0.4 out and back; T2 (2, 0) is 4.
+    # T3 (0.3, 0) is near but weighs 5 > both capacities.
+    inst = Instance(
+        depot=[0, 0], xy=[[0.1, 0], [0.2, 0], [2, 0], [0.3, 0]], prize=np.ones(4), demand=[0.1, 0.1, 0.1, 5],
+        capacity=[1, 1], range=[1, 1],
+    )  # fmt: skip
     labels = KMeansAllocator().allocate(inst, np.random.default_rng(0))
-    assert (labels == -1).all()
+    assert labels[2] == -1 and labels[3] == -1 and (labels[:2] >= 0).all()
+
+
+def test_kmeans_serves_a_tight_corridor():
+    """When no cluster looks servable as a whole, clusters still go to UAVs, and some targets are served."""
+    from models.io import read_chao
+    from tests.conftest import CHAO_DIR
+
+    if not CHAO_DIR.is_dir():
+        return
+    inst = read_chao(CHAO_DIR / "instances" / "p2.2.a.txt")  # tmax 7.5: a narrow ellipse of reachable points
+    labels = KMeansAllocator().allocate(inst, np.random.default_rng(0))
+    assert (labels >= 0).any()
 
 
 def test_labels_are_uavs_or_virtual_agent_and_seeded():

@@ -14,7 +14,7 @@ from sklearn.cluster import KMeans
 from ..problem import Instance
 from .base import VIRTUAL_AGENT
 
-__all__ = ["KMeansAllocator", "RandomAllocator", "cluster_values"]
+__all__ = ["KMeansAllocator", "RandomAllocator", "cluster_values", "reachable_targets"]
 
 #: Beardwood-Halton-Hammersley constant: a TSP tour through n uniform points
 #: in an area A is about 0.7124 * sqrt(n * A) long.
@@ -59,15 +59,27 @@ def cluster_values(instance: Instance, labels: np.ndarray, num_clusters: int) ->
     return values
 
 
+def reachable_targets(instance: Instance) -> np.ndarray:
+    """Targets some UAV can serve on its own: q_i <= Q_k and c(start_k, i) + c(i, end_k) <= L_k; (N,) bool."""
+    n = instance.num_targets
+    starts = [instance.start_node(k) for k in range(instance.num_uavs)]
+    ends = [instance.end_node(k) for k in range(instance.num_uavs)]
+    out_and_back = instance.dist[starts, :n] + instance.dist[:n, ends].T  # [K, N]
+    fits = (out_and_back <= instance.range[:, None]) & (instance.demand[None, :] <= instance.capacity[:, None])
+    return fits.any(0)
+
+
 @dataclass(frozen=True)
 class KMeansAllocator:
     """K-Means clusters of the targets, matched one-to-one to UAVs by their capacity and range.
 
-    Targets are clustered into min(K, N) groups by position (scikit-learn
-    KMeans); clusters are then matched to UAVs by a maximum-value assignment
-    (Hungarian method, scipy) on :func:`cluster_values`, so big clusters go to
-    UAVs that can serve them rather than in arbitrary order. A cluster no UAV
-    can reach at all (value 0 for every UAV) goes to the virtual agent.
+    Targets that no UAV can serve on its own go to the virtual agent; the rest
+    are clustered into min(K, N) groups by position (scikit-learn KMeans), and
+    the clusters are matched to UAVs by a maximum-value assignment (Hungarian
+    method, scipy) on :func:`cluster_values`, so big clusters go to UAVs that
+    can serve them rather than in arbitrary order. Where no UAV looks able to
+    serve a cluster (all values 0), the UAV with the most range to spare after
+    reaching its centroid gets it, and its router decides what it can fly.
     """
 
     name: str = "kmeans"
@@ -78,17 +90,28 @@ class KMeansAllocator:
             raise ValueError("n_init must be positive.")
 
     def allocate(self, instance: Instance, rng: np.random.Generator) -> np.ndarray:
-        """Labels, shape (N,), one cluster per UAV."""
-        n = instance.num_targets
-        num_clusters = min(instance.num_uavs, n)
+        """Labels, shape (N,), one cluster per UAV; -1 for targets no UAV can serve alone."""
+        labels = np.full(instance.num_targets, VIRTUAL_AGENT)
+        candidates = np.flatnonzero(reachable_targets(instance))
+        num_clusters = min(instance.num_uavs, candidates.size)
         if num_clusters == 0:
-            return np.zeros(0, dtype=int)
+            return labels
         seed = int(rng.integers(2**31 - 1))
-        kmeans = KMeans(n_clusters=num_clusters, n_init=self.n_init, random_state=seed)
-        clusters = kmeans.fit_predict(instance.xy) if num_clusters > 1 else np.zeros(n, dtype=int)
+        clusters = np.full(instance.num_targets, -1)
+        if num_clusters > 1:
+            kmeans = KMeans(n_clusters=num_clusters, n_init=self.n_init, random_state=seed)
+            clusters[candidates] = kmeans.fit_predict(instance.xy[candidates])
+        else:
+            clusters[candidates] = 0
         values = cluster_values(instance, clusters, num_clusters)
-        rows, cols = linear_sum_assignment(values, maximize=True)
-        uav_of_cluster = np.full(num_clusters, VIRTUAL_AGENT)
-        reachable = values[rows, cols] > 0
-        uav_of_cluster[rows[reachable]] = cols[reachable]
-        return uav_of_cluster[clusters]
+        # Tie-break (and the all-zero case): range to spare after reaching the centroid.
+        centroids = np.array([instance.xy[clusters == c].mean(0) for c in range(num_clusters)])
+        reach = np.linalg.norm(centroids[:, None] - instance.start[None], axis=-1) + np.linalg.norm(
+            centroids[:, None] - instance.end[None], axis=-1
+        )  # [C, K]
+        spare = (instance.range[None, :] - reach) / max(float(instance.range.max()), 1e-12)
+        rows, cols = linear_sum_assignment(values + 1e-6 * np.tanh(spare), maximize=True)
+        uav_of_cluster = np.empty(num_clusters, dtype=int)
+        uav_of_cluster[rows] = cols
+        labels[candidates] = uav_of_cluster[clusters[candidates]]
+        return labels
