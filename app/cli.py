@@ -163,6 +163,20 @@ def _cmd_plot(args) -> None:
     print(f"wrote {args.output}")
 
 
+def _cmd_train(args) -> None:
+    from models.neural import load_config, train_router
+
+    result = train_router(load_config(args.config), args.out, resume=not args.no_resume, progress=True)
+    print(f"{args.out}: step {result.step}, best validation reward {result.best_val:.4f}, {result.wall_s:.0f} s")
+
+
+def _cmd_export(args) -> None:
+    from models.neural import export_weights
+
+    manifest = export_weights(args.run, args.weights, "latest" if args.latest else "best")
+    print(f"wrote {args.weights} and {manifest}")
+
+
 def _cmd_planners(args) -> None:
     from models.planners import planner_names
 
@@ -234,6 +248,20 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--instance", required=True, help="the instance the plan is for")
     p.add_argument("-o", "--output", default="routes.png", help="PNG path (default routes.png)")
     p.set_defaults(func=_cmd_plot)
+
+    p = sub.add_parser("train", help="train a learned model (router: Transformer routing policy, POMO)")
+    p.add_argument("model", choices=("router",), help="which model to train")
+    p.add_argument("--config", default="configs/router.json", help="training config JSON (default configs/router.json)")
+    p.add_argument("--out", default="out/router_run", help="run folder: checkpoints, log.csv (default out/router_run)")
+    p.add_argument("--no-resume", action="store_true", help="start afresh even if the run folder has a checkpoint")
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("export", help="write a training run's checkpoint as shipped weights + manifest")
+    p.add_argument("model", choices=("router",), help="which model to export")
+    p.add_argument("--run", default="out/router_run", help="run folder (default out/router_run)")
+    p.add_argument("--weights", default="weights/router.pt", help="weights file (default weights/router.pt)")
+    p.add_argument("--latest", action="store_true", help="the latest checkpoint instead of the best one")
+    p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("planners", help="list planner names")
     p.set_defaults(func=_cmd_planners)

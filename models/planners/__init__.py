@@ -1,7 +1,8 @@
 """Planner registry: every planner by name, all with ``solve(instance, time_limit, seed) -> Plan``.
 
 Names follow the paper's factorial design (Section 5.2): ``<allocation>+<routing>``
-with allocation in {random, kmeans} and routing in {alns, ortools}, plus
+with allocation in {random, kmeans} and routing in {alns, ortools, trans} (``trans``
+is the learned Transformer router of :mod:`models.neural`), plus
 ``pyvrp`` (the whole problem solved jointly) as the strong reference. Later
 planners (``+trans``, ``mcts+trans``) register here too.
 """
@@ -55,8 +56,10 @@ def _hierarchical(allocator: str, router: str) -> Planner:
         from .allocation import RandomAllocator as allocator_cls
     if router == "alns":
         from .alns_router import ALNSRouter as router_cls
-    else:
+    elif router == "ortools":
         from .ortools_router import ORToolsRouter as router_cls
+    else:  # the learned router: the only branch that imports torch
+        from ..neural import TransformerRouter as router_cls
     return AllocateThenRoute(allocator=allocator_cls(), router=router_cls())
 
 
@@ -69,6 +72,6 @@ def _pyvrp() -> Planner:
 # Factories import their solver modules when called, so `import models.planners`
 # stays light and a planner's import cost is paid before its clock starts.
 for _allocator in ("random", "kmeans"):
-    for _router in ("alns", "ortools"):
+    for _router in ("alns", "ortools", "trans"):
         register(f"{_allocator}+{_router}", lambda a=_allocator, r=_router: _hierarchical(a, r))
 register("pyvrp", _pyvrp)

@@ -1,0 +1,240 @@
+"""Validated parameter dataclasses of the neural router, mapped 1:1 onto JSON config files.
+
+``configs/router.json`` (the CPU training run) and ``configs/router_smoke.json``
+(the CI smoke test) each hold one :class:`RouterTrainConfig`: its scalar
+fields at the top level, its :class:`PolicyConfig` under ``"policy"`` and its
+:class:`SubproblemConfig` under ``"data"``. An unknown or missing key is an
+error, so a file and the dataclass cannot drift apart.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+__all__ = ["DEVICES", "PolicyConfig", "RouterTrainConfig", "SubproblemConfig", "load_config"]
+
+#: Accepted values of :attr:`RouterTrainConfig.device`.
+DEVICES = ("auto", "cpu", "cuda")
+
+
+def _check_range(name: str, pair: tuple[float, float], low: float = 0.0) -> tuple[float, float]:
+    lo, hi = (float(v) for v in pair)
+    if not (math.isfinite(lo) and math.isfinite(hi) and low <= lo <= hi):
+        raise ValueError(f"{name} must be a range {low} <= low <= high.")
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Architecture of the routing policy (Section 5.1: 3 layers, d_model 128, 8 heads).
+
+    Parameters
+    ----------
+    d_model
+        Embedding width d_model (Eq. (12)).
+    num_layers
+        Encoder layers N_L (Eq. (17)-(18)).
+    num_heads
+        Attention heads M, in the encoder (Eq. (15)) and the glimpse (Eq. (26)).
+    d_ff
+        Hidden width d_ff of the feed-forward sub-layer (Eq. (16)).
+    tanh_clip
+        The logit bound C of Eq. (27).
+    range_cap
+        Remaining range (normalised frame) is clipped at this value as a
+        decoder *feature* only; masks always use the true value.
+    """
+
+    d_model: int = 128
+    num_layers: int = 3
+    num_heads: int = 8
+    d_ff: int = 512
+    tanh_clip: float = 10.0
+    range_cap: float = 16.0
+
+    def __post_init__(self) -> None:
+        for name in ("d_model", "num_layers", "num_heads", "d_ff"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be positive.")
+        if self.d_model % self.num_heads:
+            raise ValueError("d_model must be a multiple of num_heads.")
+        if not (self.tanh_clip > 0 and self.range_cap > 0):
+            raise ValueError("tanh_clip and range_cap must be positive.")
+
+
+@dataclass(frozen=True)
+class SubproblemConfig:
+    """The training distribution of routing sub-problems (one UAV, a subset of targets).
+
+    A parent instance is drawn from the paper's distribution (Section 5.1:
+    targets uniform in the unit square, q ~ U(demand), p ~ U(prize), depot at
+    the centre) with ``parent_targets`` targets; the sub-problem is a subset of
+    it, chosen the way an allocator would (see :mod:`models.neural.subproblems`).
+
+    Parameters
+    ----------
+    num_targets
+        Inclusive range of the sub-problem's target count.
+    parent_targets
+        Inclusive range of N of the parent instance.
+    num_uavs
+        K of the parent instance (K-Means clusters per parent).
+    cluster_share, knn_share
+        Probabilities of a K-Means cluster and of a nearest-neighbour patch;
+        the rest are uniform random subsets (as the Random allocator makes).
+    capacity, range, demand, prize
+        Uniform ranges of Q, L, q and p (the paper's Section 5.1).
+    loose_share, loose_factor
+        With probability ``loose_share`` the capacity and the range are each
+        multiplied by a factor ~ U(loose_factor) (loose sub-problems).
+    unbounded_share
+        Probability of an unbounded capacity (``inf``; all demands become 0).
+    end_base_share
+        Probability that the end base is a random point instead of the depot.
+    alpha
+        The distance weight alpha of Eq. (1).
+    """
+
+    num_targets: tuple[int, int] = (10, 60)
+    parent_targets: tuple[int, int] = (80, 300)
+    num_uavs: int = 6
+    cluster_share: float = 0.5
+    knn_share: float = 0.25
+    capacity: tuple[float, float] = (1.2, 2.4)
+    range: tuple[float, float] = (1.5, 2.5)
+    demand: tuple[float, float] = (0.05, 0.15)
+    prize: tuple[float, float] = (0.5, 1.5)
+    loose_share: float = 0.25
+    loose_factor: tuple[float, float] = (1.5, 4.0)
+    unbounded_share: float = 0.05
+    end_base_share: float = 0.1
+    alpha: float = 0.01
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        for name in ("num_targets", "parent_targets"):
+            lo, hi = (int(v) for v in getattr(self, name))
+            if not 1 <= lo <= hi:
+                raise ValueError(f"{name} must be a range 1 <= low <= high.")
+            set_(self, name, (lo, hi))
+        if self.num_targets[1] > self.parent_targets[0]:
+            raise ValueError("num_targets must not exceed the smallest parent_targets.")
+        if self.num_uavs < 1:
+            raise ValueError("num_uavs must be positive.")
+        for name in ("capacity", "range", "demand", "prize", "loose_factor"):
+            set_(self, name, _check_range(name, getattr(self, name)))
+        if self.capacity[0] <= 0:
+            raise ValueError("capacity must be positive.")
+        for name in ("cluster_share", "knn_share", "loose_share", "unbounded_share", "end_base_share"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must lie in [0, 1].")
+        if self.cluster_share + self.knn_share > 1.0:
+            raise ValueError("cluster_share + knn_share must be at most 1.")
+        if not (math.isfinite(self.alpha) and self.alpha >= 0):
+            raise ValueError("alpha must be finite and >= 0.")
+
+
+@dataclass(frozen=True)
+class RouterTrainConfig:
+    """POMO training of the routing policy (Section 4.5, Phase I; Eq. (34)).
+
+    Parameters
+    ----------
+    policy, data
+        The architecture and the training distribution.
+    steps
+        Optimiser steps in total (a resumed run continues up to this number).
+    batch_size
+        Sub-problems per step and per process; each is rolled out under all
+        ``num_augmentations`` symmetries (so ``batch_size * num_augmentations``
+        rollouts per step).
+    num_augmentations
+        N_aug of Eq. (34), 1..8 symmetries of the unit square.
+    lr, max_grad_norm
+        Adam learning rate (constant) and the gradient-norm clip.
+    epoch_size
+        Sub-problems per epoch, only for the ``epoch`` column of the log.
+    val_size, val_seed, val_every
+        The fixed validation set (greedy decoding) and how often (steps) it is scored.
+    checkpoint_every
+        Steps between ``latest.pt`` checkpoints (also written at every validation).
+    seed
+        Seeds the initial weights, the training data and the sampling.
+    device
+        ``auto`` (CUDA when available), ``cpu`` or ``cuda``.
+    num_threads
+        torch intra-op threads per process; 0 leaves torch's default.
+    """
+
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    data: SubproblemConfig = field(default_factory=SubproblemConfig)
+    steps: int = 2000
+    batch_size: int = 64
+    num_augmentations: int = 8
+    lr: float = 1e-4
+    max_grad_norm: float = 1.0
+    epoch_size: int = 6400
+    val_size: int = 256
+    val_seed: int = 2026
+    val_every: int = 100
+    checkpoint_every: int = 25
+    seed: int = 0
+    device: str = "auto"
+    num_threads: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size", "epoch_size", "val_size", "val_every", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be positive.")
+        if not 1 <= self.num_augmentations <= 8:
+            raise ValueError("num_augmentations must lie in 1..8.")
+        if not (self.lr > 0 and self.max_grad_norm > 0):
+            raise ValueError("lr and max_grad_norm must be positive.")
+        if self.seed < 0 or self.val_seed < 0 or self.num_threads < 0:
+            raise ValueError("seed, val_seed and num_threads must be >= 0.")
+        if self.device not in DEVICES:
+            raise ValueError(f"device must be one of {', '.join(DEVICES)}.")
+
+    def to_dict(self) -> dict:
+        """The JSON form (nested ``policy`` and ``data`` objects, ranges as lists)."""
+        return json.loads(json.dumps(asdict(self)))
+
+    @classmethod
+    def from_dict(cls, raw: dict) -> RouterTrainConfig:
+        """The config from its JSON form; unknown or missing keys raise ``ValueError``."""
+        raw = dict(raw)
+        policy = _build(PolicyConfig, raw.pop("policy", None), "policy")
+        data = _build(SubproblemConfig, raw.pop("data", None), "data")
+        top = {f.name for f in fields(cls)} - {"policy", "data"}
+        _check_keys(raw, top, "config")
+        return cls(policy=policy, data=data, **raw)
+
+
+def _check_keys(raw: dict, known: set[str], where: str) -> None:
+    unknown = sorted(set(raw) - known)
+    missing = sorted(known - set(raw))
+    if unknown:
+        raise ValueError(f"{where} has unknown key(s): {', '.join(unknown)}.")
+    if missing:
+        raise ValueError(f"{where} is missing key(s): {', '.join(missing)}.")
+
+
+def _build(cls, raw: dict | None, where: str):
+    if not isinstance(raw, dict):
+        raise ValueError(f"config must hold a '{where}' object.")
+    _check_keys(raw, {f.name for f in fields(cls)}, where)
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()})
+
+
+def load_config(path: str | Path) -> RouterTrainConfig:
+    """Read a :class:`RouterTrainConfig` from a JSON file (e.g. ``configs/router.json``)."""
+    try:
+        raw = json.loads(Path(path).read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not valid JSON: {error}") from None
+    if not isinstance(raw, dict):
+        raise ValueError(f"{path} must hold a JSON object.")
+    return RouterTrainConfig.from_dict(raw)

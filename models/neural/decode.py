@@ -1,0 +1,103 @@
+"""The decode loop, written once, and the strategies that pick each action.
+
+:func:`rollout` encodes a batch once and then, step by step, asks the
+environment for the feasibility mask, the policy for log-probabilities and the
+strategy for an action. Greedy decoding (validation and inference, Section
+5.1) and sampling (training, Eq. (34)) are :class:`DecodeStrategy` objects;
+POMO is the same loop over an augmented batch (:func:`.augment.augment`),
+followed by :func:`best_of` (Eq. (29)) at inference or the shared baseline in
+training.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple, Protocol
+
+import torch
+
+from .env import RouteState, RoutingEnv
+from .features import SubproblemBatch
+
+__all__ = ["DecodeStrategy", "Greedy", "Rollout", "Sampling", "best_of", "rollout"]
+
+
+class DecodeStrategy(Protocol):
+    """Chooses one action per row from log-probabilities."""
+
+    def select(self, log_probs: torch.Tensor) -> torch.Tensor:
+        """``log_probs`` # [batch, n] -> actions # [batch] long."""
+
+
+@dataclass(frozen=True)
+class Greedy:
+    """The most probable action (deterministic)."""
+
+    def select(self, log_probs: torch.Tensor) -> torch.Tensor:
+        """argmax_j log pi(j | s_t)."""
+        return log_probs.argmax(-1)
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """An action drawn from pi(. | s_t) with a seeded ``torch.Generator``."""
+
+    generator: torch.Generator
+
+    def select(self, log_probs: torch.Tensor) -> torch.Tensor:
+        """j ~ pi(. | s_t)."""
+        return torch.multinomial(log_probs.exp(), 1, generator=self.generator).squeeze(-1)
+
+
+class Rollout(NamedTuple):
+    """One decoded route per row (a NamedTuple, so DistributedDataParallel can pass it through)."""
+
+    actions: torch.Tensor  # [batch, steps] long, 0 once the route has ended
+    log_prob: torch.Tensor  # [batch] log pi(sigma | N_k), summed over steps
+    reward: torch.Tensor  # [batch] prize' - alpha' * length' (float64)
+    prize: torch.Tensor  # [batch] normalised prize collected
+    length: torch.Tensor  # [batch] normalised route length
+
+
+class _Policy(Protocol):
+    def encode(self, batch: SubproblemBatch): ...
+
+    def log_probs(self, encoded, state: RouteState, mask: torch.Tensor) -> torch.Tensor: ...
+
+
+def rollout(policy: _Policy, batch: SubproblemBatch, strategy: DecodeStrategy) -> Rollout:
+    """Decode one route for every row of ``batch``.
+
+    Each step: (1) mask the infeasible actions, (2) score the feasible ones,
+    (3) let the strategy pick one, (4) add its log-probability (0 for rows
+    already done, whose only action is 0), (5) advance the environment. The
+    loop stops as soon as every route has ended.
+    """
+    env = RoutingEnv(batch)
+    encoded = policy.encode(batch)
+    state = env.reset()
+    log_prob = torch.zeros(batch.size, device=batch.xy.device)  # [batch]
+    actions = []
+    for _ in range(env.max_steps):
+        mask = env.mask(state)  # [batch, n]
+        log_probs = policy.log_probs(encoded, state, mask)  # [batch, n]
+        action = strategy.select(log_probs)  # [batch]
+        picked = log_probs.gather(1, action[:, None]).squeeze(1)  # [batch]
+        log_prob = log_prob + torch.where(state.done, 0.0, picked)
+        actions.append(action)
+        state = env.step(state, action)
+        if bool(state.done.all()):
+            break
+    return Rollout(torch.stack(actions, 1), log_prob, env.reward(state), state.prize, state.length)
+
+
+def best_of(result: Rollout, num_augmentations: int) -> Rollout:
+    """Per sub-problem, the rollout with the highest reward among its augmented copies (Eq. (29)).
+
+    Rows are grouped as :func:`.augment.augment` lays them out; the result has
+    one row per sub-problem. Eq. (29) ranks by prize; ranking by the reward
+    (prize' - alpha' * length') ranks as the real objective does.
+    """
+    reward = result.reward.view(-1, num_augmentations)  # [batch, aug]
+    best = reward.argmax(1) + torch.arange(reward.shape[0], device=reward.device) * num_augmentations  # [batch]
+    return Rollout(*(field[best] for field in result))
