@@ -73,3 +73,10 @@ def test_more_uavs_than_targets():
     inst = generate_set(GeneratorConfig(num_targets=3, num_uavs=6), 1)[0]
     labels = KMeansAllocator().allocate(inst, np.random.default_rng(0))
     assert labels.shape == (3,) and (labels >= 0).all() and len(set(labels)) == 3
+
+
+def test_single_uav_gets_every_reachable_target():
+    """With K = 1, K-Means hands the one UAV every target it can reach (so kmeans+router = router on all)."""
+    inst = generate_set(GeneratorConfig(num_targets=40, num_uavs=1), 1)[0]
+    labels = KMeansAllocator().allocate(inst, np.random.default_rng(0))
+    np.testing.assert_array_equal(labels, np.zeros(40, dtype=int))

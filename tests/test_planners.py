@@ -105,3 +105,17 @@ def test_different_seeds_give_different_random_allocations():
     instance = generate_set(GeneratorConfig(num_targets=80, num_uavs=6), 1)[0]
     planner = DETERMINISTIC["random+alns"]
     assert planner.solve(instance, 30.0, seed=1).routes != planner.solve(instance, 30.0, seed=2).routes
+
+
+def test_classical_planners_never_import_torch():
+    """Only the learned planners load torch: the registry and a classical solve leave it unimported."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from models.planners import get_planner; from models.generate import *; "
+        "inst = generate_set(GeneratorConfig(num_targets=30, num_uavs=2), 1)[0]; "
+        "get_planner('kmeans+ortools').solve(inst, 0.3, 0); import app.cli; "
+        "sys.exit('torch' in sys.modules)"
+    )
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0

@@ -1,8 +1,9 @@
 """Planner registry: every planner by name, all with ``solve(instance, time_limit, seed) -> Plan``.
 
 Names follow the paper's factorial design (Section 5.2): ``<allocation>+<routing>``
-with allocation in {random, kmeans} and routing in {alns, ortools, trans} (``trans``
-is the learned Transformer router of :mod:`models.neural`), plus
+with allocation in {random, kmeans} and routing in {alns, ortools, trans, trans-greedy}
+(``trans`` is the learned Transformer router of :mod:`models.neural` with POMO-8
+inference, ``trans-greedy`` the same network decoding one greedy rollout), plus
 ``pyvrp`` (the whole problem solved jointly) as the strong reference. Later
 planners (``+trans``, ``mcts+trans``) register here too.
 """
@@ -58,8 +59,10 @@ def _hierarchical(allocator: str, router: str) -> Planner:
         from .alns_router import ALNSRouter as router_cls
     elif router == "ortools":
         from .ortools_router import ORToolsRouter as router_cls
-    else:  # the learned router: the only branch that imports torch
-        from ..neural import TransformerRouter as router_cls
+    else:  # the learned router (POMO-8, or greedy): the only branch that imports torch
+        from ..neural import TransformerRouter
+
+        return AllocateThenRoute(allocator_cls(), TransformerRouter(name=router, pomo=router == "trans"))
     return AllocateThenRoute(allocator=allocator_cls(), router=router_cls())
 
 
@@ -72,6 +75,6 @@ def _pyvrp() -> Planner:
 # Factories import their solver modules when called, so `import models.planners`
 # stays light and a planner's import cost is paid before its clock starts.
 for _allocator in ("random", "kmeans"):
-    for _router in ("alns", "ortools", "trans"):
+    for _router in ("alns", "ortools", "trans", "trans-greedy"):
         register(f"{_allocator}+{_router}", lambda a=_allocator, r=_router: _hierarchical(a, r))
 register("pyvrp", _pyvrp)
