@@ -14,8 +14,15 @@ $(BIN)/uavplan: pyproject.toml constraints.txt
 
 setup: $(BIN)/uavplan
 
-# Until the web service exists, the main job is a demo plan and its plot.
+HOST ?= 127.0.0.1
+PORT ?= 8000
+
+# The main job: the planning web service (SQLite + an embedded worker), http://$(HOST):$(PORT)/docs
 serve: setup
+	$(BIN)/uavplan serve --host $(HOST) --port $(PORT)
+
+# A plan of a generated mission, written with its plot to demo/.
+demo: setup
 	$(BIN)/uavplan demo -o demo
 
 lint: setup

@@ -204,6 +204,36 @@ def _cmd_demo(args) -> None:
     )
 
 
+def _cmd_serve(args) -> None:
+    import uvicorn
+
+    from .config import get_settings
+    from .main import create_app
+
+    settings = get_settings()
+    if args.no_worker:
+        settings = settings.model_copy(update={"embedded_worker": False})
+    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level=args.log_level)
+
+
+def _cmd_worker(args) -> None:
+    import multiprocessing
+
+    from .worker import serve_workers
+
+    if args.processes < 1:
+        raise CliError("--processes must be at least 1")
+    if args.processes == 1:
+        serve_workers()
+        return
+    context = multiprocessing.get_context("spawn")
+    procs = [context.Process(target=serve_workers, name=f"uavplan-worker-{i}") for i in range(args.processes)]
+    for proc in procs:
+        proc.start()
+    for proc in procs:
+        proc.join()
+
+
 # -- parser ----------------------------------------------------------------------
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="uavplan", description="Mission planner for heterogeneous UAV fleets.")
@@ -271,6 +301,17 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--time-limit", type=_positive_float, default=5.0)
     p.add_argument("-o", "--output", default="demo", help="output folder (default demo/)")
     p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("serve", help="serve the web API (uvicorn), with an embedded planning worker")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+    p.add_argument("--no-worker", action="store_true", help="no embedded worker: run `uavplan worker` processes")
+    p.add_argument("--log-level", default="info", help="uvicorn log level (default info)")
+    p.set_defaults(func=_cmd_serve)
+
+    p = sub.add_parser("worker", help="run planning workers against $DATABASE_URL (here or on other machines)")
+    p.add_argument("--processes", type=int, default=1, help="worker processes (default 1)")
+    p.set_defaults(func=_cmd_worker)
     return parser
 
 

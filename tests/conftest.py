@@ -8,6 +8,9 @@ import pytest
 
 from models.problem import Instance
 
+#: The service fixtures (SQLite and PostgreSQL apps) live in their own module.
+pytest_plugins = ["conftest_service"]
+
 CHAO_DIR = Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "top_chao"
 
 

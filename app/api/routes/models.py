@@ -1,0 +1,19 @@
+"""GET /models: the learned-model versions and which one is active."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from ... import crud
+from ...schemas import ModelVersionPublic, ModelVersionsPublic
+from ..deps import SessionDep
+
+router = APIRouter(tags=["models"])
+
+
+@router.get("/models", response_model=ModelVersionsPublic)
+def read_models(session: SessionDep) -> ModelVersionsPublic:
+    """Every model version, oldest first; ``active`` marks the one planning uses."""
+    versions = crud.list_model_versions(session)
+    data = [ModelVersionPublic.model_validate(v, from_attributes=True) for v in versions]
+    return ModelVersionsPublic(data=data, count=len(data))

@@ -1,0 +1,54 @@
+"""Service settings, read from the environment (and an optional ``.env``) by pydantic-settings.
+
+No settings object exists at import time: :func:`get_settings` builds one on first use, and
+``create_app(settings)`` / ``run_worker(settings)`` take one explicitly (tests pass their own).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+__all__ = ["Settings", "get_settings"]
+
+_ROOT = Path(__file__).resolve().parents[1]
+
+
+class Settings(BaseSettings):
+    """Every knob of the web service and its workers (environment variable = field name, upper case)."""
+
+    model_config = SettingsConfigDict(env_file=".env", extra="ignore")
+
+    database_url: str = Field(
+        default=f"sqlite:///{_ROOT / 'uavplan.db'}",
+        description="SQLAlchemy URL: a SQLite file (default) or postgresql+psycopg://user@host/db.",
+    )
+    weights_dir: Path = Field(default=_ROOT / "weights", description="Shipped and retrained model weights.")
+    admin_token: str = Field(default="", description="Bearer token of the /admin routes; empty disables them.")
+    device: Literal["auto", "cpu", "cuda"] = Field(default="auto", description="Torch device for learned planners.")
+    max_targets: int = Field(default=1000, gt=0, description="Most targets one mission may have.")
+    max_uavs: int = Field(default=50, gt=0, description="Most UAVs one mission may have.")
+    max_time_budget_s: float = Field(default=120.0, gt=0, description="Largest time_budget_s accepted.")
+    overhead_s: float = Field(
+        default=1.0,
+        ge=0,
+        description="Seconds of time_budget_s kept back from the planner for projection, checks, GeoJSON and "
+        "the database; the planner gets max(time_budget_s - overhead_s, time_budget_s / 2).",
+    )
+    wait_grace_s: float = Field(default=1.0, ge=0, description="POST /plan waits time_budget_s + this, then 202.")
+    embedded_worker: bool = Field(default=True, description="Run a planning worker inside the web process.")
+    lease_s: float = Field(default=30.0, gt=0, description="A claimed job's lease; heartbeats renew it.")
+    poll_s: float = Field(default=0.2, gt=0, description="Idle workers look for jobs this often.")
+    max_attempts: int = Field(default=3, gt=0, description="Claims of one job before its mission fails.")
+    seed: int = Field(default=0, description="Planner seed.")
+    max_train_steps: int = Field(default=200, gt=0, description="Largest retraining run /admin/retrain accepts.")
+
+
+@lru_cache
+def get_settings() -> Settings:
+    """The process's settings from the environment, built on first call."""
+    return Settings()

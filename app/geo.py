@@ -1,0 +1,108 @@
+"""WGS84 <-> the planning frame, and ranges measured on the ground.
+
+The one path of the data (STYLE.md, rule 1):
+
+1. :func:`make_frame`: an azimuthal equidistant projection (pyproj) centred on the mission,
+   shifted and scaled so the mission fits the unit square (the frame the learned models were
+   trained on); one planning unit is ``frame.unit_m`` metres.
+2. :func:`to_planar` maps lon/lat to that frame; ranges are divided by ``unit_m`` and shrunk by
+   :data:`RANGE_MARGIN` for the projection's distortion.
+3. After planning, :func:`fit_ranges` measures every route geodesically on the WGS84 ellipsoid
+   (pyproj.Geod) and drops targets from any route longer than its range, so the guarantee holds
+   whatever the projection does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pyproj import Geod, Transformer
+
+__all__ = ["GEOD", "RANGE_MARGIN", "Frame", "fit_ranges", "geodesic_m", "make_frame", "route_lonlat"]
+
+#: The WGS84 ellipsoid, for every length the service reports.
+GEOD = Geod(ellps="WGS84")
+#: Planar ranges are shrunk by this share: an azimuthal equidistant projection stretches lengths
+#: away from its centre by about rho^2 / (6 R^2) (4e-5 at 100 km), so the planner's routes nearly
+#: always fit on the ground too; :func:`fit_ranges` repairs the rare one that does not.
+RANGE_MARGIN = 1e-3
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A mission's planning frame: ``planar = (aeqd(lon, lat) - origin_m) / unit_m``."""
+
+    transformer: Transformer
+    origin_m: np.ndarray
+    unit_m: float
+
+    def to_planar(self, lonlat: np.ndarray) -> np.ndarray:
+        """Planning-frame coordinates of lon/lat points, (M, 2) -> (M, 2)."""
+        lonlat = np.asarray(lonlat, dtype=float).reshape(-1, 2)
+        x, y = self.transformer.transform(lonlat[:, 0], lonlat[:, 1])
+        return (np.column_stack([x, y]) - self.origin_m) / self.unit_m
+
+
+def make_frame(lonlat: np.ndarray) -> Frame:
+    """The frame of a mission whose points (depot, targets, bases) are ``lonlat``, (M, 2) degrees."""
+    lonlat = np.asarray(lonlat, dtype=float).reshape(-1, 2)
+    lon0 = _mean_longitude(lonlat[:, 0])
+    lat0 = float((lonlat[:, 1].min() + lonlat[:, 1].max()) / 2)
+    transformer = Transformer.from_crs(
+        "EPSG:4326", f"+proj=aeqd +lat_0={lat0} +lon_0={lon0} +ellps=WGS84 +units=m", always_xy=True
+    )
+    x, y = transformer.transform(lonlat[:, 0], lonlat[:, 1])
+    xy = np.column_stack([x, y])
+    origin = xy.min(0)
+    unit = float(max((xy.max(0) - origin).max(), 1.0))
+    return Frame(transformer, origin, unit)
+
+
+def _mean_longitude(lon: np.ndarray) -> float:
+    """Circular mean of longitudes in degrees (a mission across the antimeridian stays in one piece)."""
+    rad = np.radians(lon)
+    return float(np.degrees(np.arctan2(np.sin(rad).mean(), np.cos(rad).mean())))
+
+
+def geodesic_m(lonlat: np.ndarray) -> float:
+    """Geodesic length in metres of the polyline through ``lonlat``, (M, 2) degrees."""
+    lonlat = np.asarray(lonlat, dtype=float).reshape(-1, 2)
+    if len(lonlat) < 2:
+        return 0.0
+    _, _, dist = GEOD.inv(lonlat[:-1, 0], lonlat[:-1, 1], lonlat[1:, 0], lonlat[1:, 1])
+    return float(np.sum(dist))
+
+
+def route_lonlat(start: np.ndarray, targets: np.ndarray, end: np.ndarray, route: Sequence[int]) -> np.ndarray:
+    """The polyline start base -> targets of ``route`` -> end base, (len(route) + 2, 2) degrees."""
+    return np.vstack([start[None, :], targets[list(route)].reshape(-1, 2), end[None, :]])
+
+
+def fit_ranges(
+    routes: Sequence[Sequence[int]],
+    targets: np.ndarray,
+    starts: np.ndarray,
+    ends: np.ndarray,
+    range_m: np.ndarray,
+    prize: np.ndarray,
+) -> tuple[tuple[int, ...], ...]:
+    """The routes with targets dropped until each route's geodesic length is within its range.
+
+    A route that is too long loses, one at a time, the target whose removal shortens it most per
+    unit of prize, until it fits; the empty route (length 0) always fits, so this terminates.
+    """
+    fitted = []
+    for k, route in enumerate(routes):
+        route = list(route)
+        while route and geodesic_m(route_lonlat(starts[k], targets, ends[k], route)) > range_m[k]:
+            base = geodesic_m(route_lonlat(starts[k], targets, ends[k], route))
+            gains = []
+            for j in range(len(route)):
+                trial = route[:j] + route[j + 1 :]
+                saved = base - (geodesic_m(route_lonlat(starts[k], targets, ends[k], trial)) if trial else 0.0)
+                gains.append(saved / (prize[route[j]] + 1e-9))
+            del route[int(np.argmax(gains))]
+        fitted.append(tuple(route))
+    return tuple(fitted)

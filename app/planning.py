@@ -1,0 +1,193 @@
+"""Plan one mission request: WGS84 -> planning frame -> planner -> ground-checked routes -> summary.
+
+Runs in a worker, never on the request path. The default planner is :data:`DEFAULT_PLANNER`:
+``pyvrp`` had the best mean objective of every measured planner on N = 80..300, K = 6 at 3 s
+(docs/benchmarks.md; 0.6-5.5 % ahead of ``kmeans+ortools``, Wilcoxon p < 0.05 at every size).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from models.problem import Instance, Plan, violations
+
+from .geo import RANGE_MARGIN, fit_ranges, geodesic_m, make_frame, route_lonlat
+from .schemas import MissionCreate
+
+__all__ = ["DEFAULT_PLANNER", "PlanOutcome", "choose_planner", "plan_mission", "planner_time_limit"]
+
+#: The best planner measured so far at every size of docs/benchmarks.md.
+DEFAULT_PLANNER = "pyvrp"
+#: The classical planner a learned one falls back to when no router weights exist.
+_FALLBACK_ROUTER = "ortools"
+
+
+@dataclass(frozen=True)
+class PlanOutcome:
+    """What a worker stores: the summary (JSON), routes as target ids per UAV id, and the planner used."""
+
+    summary: dict
+    routes: dict[str, list[str]]
+
+
+def planner_time_limit(time_budget_s: float, overhead_s: float) -> float:
+    """Seconds the planner gets: the budget less the stated overhead, never under half the budget."""
+    return max(time_budget_s - overhead_s, time_budget_s / 2)
+
+
+def choose_planner(requested: str | None, weights: Path | None) -> str:
+    """The planner that will run: the requested one, or :data:`DEFAULT_PLANNER`; a learned
+    planner without weights falls back to the same allocation with OR-Tools routing."""
+    name = requested or DEFAULT_PLANNER
+    if "+trans" in name and weights is None:
+        return name.split("+")[0] + "+" + _FALLBACK_ROUTER
+    return name
+
+
+def _planner(name: str, weights: Path | None, device: str):
+    from models.planners import get_planner
+
+    if "+trans" not in name:
+        return get_planner(name)
+    from models.neural import TransformerRouter  # the worker's only torch import, and only here
+    from models.planners.allocation import KMeansAllocator, RandomAllocator
+    from models.planners.hierarchical import AllocateThenRoute
+
+    allocator, router = name.split("+")
+    alloc = KMeansAllocator() if allocator == "kmeans" else RandomAllocator()
+    return AllocateThenRoute(
+        alloc, TransformerRouter(name=router, pomo=router == "trans", weights=weights, device=device)
+    )
+
+
+def plan_mission(
+    request: MissionCreate,
+    *,
+    time_budget_s: float,
+    overhead_s: float,
+    seed: int,
+    weights: Path | None = None,
+    model_version: str | None = None,
+    device: str = "auto",
+) -> PlanOutcome:
+    """Plan ``request``; every route fits its UAV's capacity and, measured geodesically, its range."""
+    t0 = time.perf_counter()
+    targets = np.array([[t.lon, t.lat] for t in request.targets], dtype=float).reshape(-1, 2)
+    depot = np.array([request.depot.lon, request.depot.lat])
+    starts = np.array([[(u.start or request.depot).lon, (u.start or request.depot).lat] for u in request.fleet])
+    ends = np.array([[(u.end or request.depot).lon, (u.end or request.depot).lat] for u in request.fleet])
+    prize = np.array([t.prize for t in request.targets], dtype=float)
+    demand = np.array([t.demand for t in request.targets], dtype=float)
+    capacity = np.array([u.capacity for u in request.fleet], dtype=float)
+    range_m = np.array([u.range_km * 1000.0 for u in request.fleet])
+
+    # 1. WGS84 -> local metric frame -> unit planning frame (alpha per km -> per planning unit).
+    frame = make_frame(np.vstack([depot[None, :], targets, starts, ends]))
+    unit_km = frame.unit_m / 1000.0
+    instance = Instance(
+        depot=frame.to_planar(depot)[0],
+        xy=frame.to_planar(targets),
+        prize=prize,
+        demand=demand,
+        capacity=capacity,
+        range=range_m / frame.unit_m / (1 + RANGE_MARGIN),
+        start=frame.to_planar(starts),
+        end=frame.to_planar(ends),
+        alpha=request.alpha * unit_km,
+        beta=request.beta,
+    )
+    name = choose_planner(request.planner, weights)
+    limit = planner_time_limit(time_budget_s, overhead_s)
+    t1 = time.perf_counter()
+
+    # 2. Plan in the frame; an infeasible plan is a planner bug, and the empty plan is the safe answer.
+    if instance.num_targets == 0:
+        plan = Plan.empty(instance, name)
+    else:
+        plan = _planner(name, weights, device).solve(instance, limit, seed)
+        if violations(instance, plan):
+            plan = Plan.empty(instance, name)
+    t2 = time.perf_counter()
+
+    # 3. Back on the ground: every route within its range geodesically, whatever the projection did.
+    routes = fit_ranges(plan.routes, targets, starts, ends, range_m, prize)
+    summary = _summary(request, routes, targets, starts, ends, range_m, name, model_version)
+    t3 = time.perf_counter()
+    summary["timings"] = {
+        "projection_s": t1 - t0,
+        "planner_s": t2 - t1,
+        "planner_time_limit_s": limit,
+        "checks_s": t3 - t2,
+        "total_s": t3 - t0,
+    }
+    ids = [t.id for t in request.targets]
+    return PlanOutcome(summary, {u.id: [ids[i] for i in r] for u, r in zip(request.fleet, routes, strict=True)})
+
+
+def _summary(request, routes, targets, starts, ends, range_m, planner, model_version) -> dict:
+    """Objective terms, per-UAV figures and the unserved targets with their reasons (JSON-ready)."""
+    ids = [t.id for t in request.targets]
+    uavs, served = [], set()
+    for k, (uav, route) in enumerate(zip(request.fleet, routes, strict=True)):
+        length_km = geodesic_m(route_lonlat(starts[k], targets, ends[k], route)) / 1000.0 if route else 0.0
+        load = float(sum(request.targets[i].demand for i in route))
+        uavs.append(
+            {
+                "uav_id": uav.id,
+                "targets": [ids[i] for i in route],
+                "load": load,
+                "capacity": uav.capacity,
+                "usage": load / uav.capacity,
+                "distance_km": length_km,
+                "range_km": uav.range_km,
+                "prize": float(sum(request.targets[i].prize for i in route)),
+            }
+        )
+        served.update(route)
+    usage = np.array([u["usage"] for u in uavs])
+    balance = float(usage.var())
+    prize = float(sum(u["prize"] for u in uavs))
+    distance = float(sum(u["distance_km"] for u in uavs))
+    reasons = _unserved_reasons(request, targets, starts, ends, range_m)
+    return {
+        "objective": prize - request.alpha * distance - request.beta * balance,
+        "prize": prize,
+        "distance_km": distance,
+        "balance": balance,
+        "served": len(served),
+        "num_targets": len(ids),
+        "uavs": uavs,
+        "unserved": [{"target_id": ids[i], "reason": reasons[i]} for i in range(len(ids)) if i not in served],
+        "planner": planner,
+        "requested_planner": request.planner,
+        "model_version": model_version if "+trans" in planner else None,
+    }
+
+
+def _unserved_reasons(request, targets, starts, ends, range_m) -> list[str]:
+    """Per target: ``too_heavy`` (demand over every capacity), ``out_of_reach`` (no UAV that can carry it
+    reaches it and gets back within range, geodesically), else ``not_chosen``."""
+    from .geo import GEOD
+
+    n, k = len(targets), len(request.fleet)
+    if n == 0:
+        return []
+    lon, lat = np.repeat(targets[None, :, 0], k, 0), np.repeat(targets[None, :, 1], k, 0)  # [K, N]
+    _, _, out = GEOD.inv(np.repeat(starts[:, :1], n, 1), np.repeat(starts[:, 1:], n, 1), lon, lat)
+    _, _, back = GEOD.inv(lon, lat, np.repeat(ends[:, :1], n, 1), np.repeat(ends[:, 1:], n, 1))
+    demand = np.array([t.demand for t in request.targets])
+    capacity = np.array([u.capacity for u in request.fleet])
+    carries = demand[None, :] <= capacity[:, None]
+    reaches = (np.asarray(out) + np.asarray(back)) <= range_m[:, None]
+    return [
+        "too_heavy"
+        if not carries[:, i].any()
+        else "out_of_reach"
+        if not (carries[:, i] & reaches[:, i]).any()
+        else "not_chosen"
+        for i in range(n)
+    ]

@@ -1,0 +1,180 @@
+"""API schemas (pydantic): WGS84 degrees, kilometres, and the client's own payload unit.
+
+One family per resource: ``MissionCreate`` (the POST /plan body), ``MissionPublic``,
+``MissionsPublic(data, count)``; and the same for model versions and training runs.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+__all__ = [
+    "LonLat",
+    "MissionCreate",
+    "MissionPublic",
+    "MissionSummary",
+    "MissionsPublic",
+    "ModelVersionPublic",
+    "ModelVersionsPublic",
+    "RetrainCreate",
+    "Target",
+    "TrainingRunPublic",
+    "UAVIn",
+    "UAVSummary",
+    "UnservedTarget",
+]
+
+_STRICT = ConfigDict(allow_inf_nan=False, extra="forbid")
+Status = Literal["queued", "running", "done", "failed"]
+
+
+class LonLat(BaseModel):
+    """A WGS84 position in degrees."""
+
+    model_config = _STRICT
+    lon: float = Field(ge=-180, le=180, description="Longitude, degrees east.", examples=[8.5417])
+    lat: float = Field(ge=-90, le=90, description="Latitude, degrees north.", examples=[47.3769])
+
+
+class Target(LonLat):
+    """A target: where, how much it is worth (prize) and what it needs delivered (demand)."""
+
+    id: str = Field(min_length=1, max_length=64, description="The client's own id.")
+    prize: float = Field(default=1.0, ge=0, description="Value of serving the target (rescue priority).")
+    demand: float = Field(default=0.0, ge=0, description="Payload it needs, in the fleet's capacity unit (e.g. kg).")
+
+
+class UAVIn(BaseModel):
+    """One UAV: payload capacity, flight range on the ground, and its bases (default: the depot)."""
+
+    model_config = _STRICT
+    id: str = Field(min_length=1, max_length=64, description="The client's own id.")
+    capacity: float = Field(gt=0, description="Payload capacity, same unit as demand.")
+    range_km: float = Field(gt=0, description="Longest route it may fly, km measured geodesically (WGS84).")
+    start: LonLat | None = Field(default=None, description="Start base; default the depot.")
+    end: LonLat | None = Field(default=None, description="End base; default the depot.")
+
+
+def _unique_ids(items: list, what: str) -> list:
+    seen: set[str] = set()
+    for item in items:
+        if item.id in seen:
+            raise ValueError(f"duplicate {what} id '{item.id}'")
+        seen.add(item.id)
+    return items
+
+
+_EXAMPLE = {
+    "depot": {"lon": 8.5417, "lat": 47.3769},
+    "targets": [
+        {"id": "T1", "lon": 8.55, "lat": 47.38, "prize": 1.0, "demand": 0.8},
+        {"id": "T2", "lon": 8.53, "lat": 47.37, "prize": 2.0, "demand": 1.5},
+    ],
+    "fleet": [{"id": "UAV-1", "capacity": 18.0, "range_km": 40.0}],
+    "time_budget_s": 2,
+}
+
+
+class MissionCreate(BaseModel):
+    """The body of POST /plan."""
+
+    model_config = ConfigDict(allow_inf_nan=False, extra="forbid", json_schema_extra={"examples": [_EXAMPLE]})
+    depot: LonLat
+    targets: list[Target] = Field(description="Targets; ids unique.")
+    fleet: list[UAVIn] = Field(min_length=1, description="UAVs; ids unique; at least one.")
+    time_budget_s: float = Field(gt=0, description="Seconds the whole request may take (planner gets less).")
+    planner: str | None = Field(default=None, description="Planner name; default: the best for the size.")
+    alpha: float = Field(default=0.01, ge=0, description="Objective weight of distance, per km.")
+    beta: float = Field(default=0.1, ge=0, description="Objective weight of the load-balance variance.")
+
+    @field_validator("targets")
+    @classmethod
+    def _targets_unique(cls, targets: list[Target]) -> list[Target]:
+        return _unique_ids(targets, "target")
+
+    @field_validator("fleet")
+    @classmethod
+    def _fleet_unique(cls, fleet: list[UAVIn]) -> list[UAVIn]:
+        return _unique_ids(fleet, "UAV")
+
+
+class UAVSummary(BaseModel):
+    uav_id: str
+    targets: list[str] = Field(description="Target ids in visiting order.")
+    load: float
+    capacity: float
+    usage: float = Field(description="load / capacity.")
+    distance_km: float = Field(description="Geodesic route length, km.")
+    range_km: float
+    prize: float
+
+
+class UnservedTarget(BaseModel):
+    target_id: str
+    reason: Literal["too_heavy", "out_of_reach", "not_chosen"]
+
+
+class MissionSummary(BaseModel):
+    objective: float = Field(description="prize - alpha * distance_km - beta * balance.")
+    prize: float
+    distance_km: float
+    balance: float = Field(description="Population variance of the UAVs' usage (Eq. (2)).")
+    served: int
+    num_targets: int
+    uavs: list[UAVSummary]
+    unserved: list[UnservedTarget]
+    planner: str
+    requested_planner: str | None
+    model_version: str | None
+    timings: dict[str, float]
+
+
+class MissionPublic(BaseModel):
+    id: str
+    status: Status
+    created_at: float
+    finished_at: float | None = None
+    error: str | None = None
+    summary: MissionSummary | None = None
+    request: MissionCreate | None = None
+
+
+class MissionsPublic(BaseModel):
+    data: list[MissionPublic]
+    count: int
+
+
+class ModelVersionPublic(BaseModel):
+    id: int
+    kind: str
+    name: str
+    val_reward: float | None
+    active: bool
+    created_at: float
+
+
+class ModelVersionsPublic(BaseModel):
+    data: list[ModelVersionPublic]
+    count: int
+
+
+class RetrainCreate(BaseModel):
+    """The body of POST /admin/retrain."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"model": "router", "steps": 20}]})
+    model: Literal["router", "c-act"] = "router"
+    steps: int = Field(default=20, gt=0, description="Training steps (at most the configured limit).")
+    batch_size: int = Field(default=8, gt=0, le=256)
+
+
+class TrainingRunPublic(BaseModel):
+    id: int
+    model: str
+    status: Status
+    progress: dict[str, float]
+    error: str | None
+    model_version_id: int | None
+    created_at: float
+    finished_at: float | None

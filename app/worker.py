@@ -1,0 +1,259 @@
+"""Planning (and training) workers: claim a job, hold it with a lease and heartbeat, finish it.
+
+Claiming is one transaction: pick the oldest job that is queued or whose lease ran out
+(``SELECT ... FOR UPDATE SKIP LOCKED`` on PostgreSQL, so concurrent workers skip each other's
+rows), then an ``UPDATE ... WHERE`` conditional on that same state, which is the atomic claim on
+SQLite (no SKIP LOCKED there). Each claim gets a fresh token; heartbeats and the final write are
+conditional on it, so a worker that lost its lease cannot overwrite its successor. A worker that
+dies stops heartbeating, its lease runs out and another worker takes the job up again.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+import time
+import traceback
+from dataclasses import dataclass
+
+from sqlalchemy import and_, or_, select, update
+from sqlalchemy.exc import OperationalError
+from sqlalchemy.orm import Session, sessionmaker
+
+from . import crud
+from .config import Settings
+from .planning import plan_mission
+from .schemas import MissionCreate
+from .tables import Job, Mission, PlanResult, TrainingRun, new_id
+
+__all__ = ["Claim", "Worker", "serve_workers", "start_embedded"]
+
+log = logging.getLogger("uavplan.worker")
+
+
+@dataclass(frozen=True)
+class Claim:
+    job_id: int
+    token: str
+    kind: str
+    attempts: int
+
+
+def _claimable(now: float):
+    return or_(Job.status == "queued", and_(Job.status == "running", Job.lease_until < now))
+
+
+class Worker:
+    """One worker loop over the jobs table."""
+
+    def __init__(self, settings: Settings, sessions: sessionmaker[Session], name: str | None = None) -> None:
+        self.settings = settings
+        self.sessions = sessions
+        self.name = name or f"{socket.gethostname()}:{os.getpid()}:{new_id()[:6]}"
+
+    # -- claiming and holding --------------------------------------------------------
+    def claim(self) -> Claim | None:
+        """Claim the oldest claimable job, or None (also when another worker won the race)."""
+        now = time.time()
+        try:
+            with self.sessions() as session, session.begin():
+                query = select(Job.id, Job.kind, Job.attempts).where(_claimable(now)).order_by(Job.created_at, Job.id)
+                row = session.execute(query.limit(1).with_for_update(skip_locked=True)).first()
+                if row is None:
+                    return None
+                token = new_id()
+                result = session.execute(
+                    update(Job)
+                    .where(Job.id == row.id, _claimable(now))
+                    .values(
+                        status="running",
+                        worker=self.name,
+                        claim_token=token,
+                        lease_until=now + self.settings.lease_s,
+                        heartbeat_at=now,
+                        attempts=Job.attempts + 1,
+                    )
+                )
+                if result.rowcount != 1:
+                    return None
+        except OperationalError:  # SQLite: another writer got there first; try again later
+            return None
+        return Claim(row.id, token, row.kind, row.attempts + 1)
+
+    def heartbeat(self, claim: Claim) -> bool:
+        """Renew the lease; False once the job is no longer ours."""
+        now = time.time()
+        with self.sessions() as session, session.begin():
+            result = session.execute(
+                update(Job)
+                .where(Job.id == claim.job_id, Job.claim_token == claim.token, Job.status == "running")
+                .values(lease_until=now + self.settings.lease_s, heartbeat_at=now)
+            )
+            return result.rowcount == 1
+
+    def _hold(self, claim: Claim, done: threading.Event) -> None:
+        while not done.wait(self.settings.lease_s / 3):
+            try:
+                if not self.heartbeat(claim):
+                    return
+            except OperationalError:
+                log.warning("heartbeat of job %s failed; retrying", claim.job_id)
+
+    # -- the loop ----------------------------------------------------------------------
+    def run_once(self) -> bool:
+        """Claim and run one job; False when there was none."""
+        claim = self.claim()
+        if claim is None:
+            return False
+        done = threading.Event()
+        holder = threading.Thread(target=self._hold, args=(claim, done), daemon=True)
+        holder.start()
+        try:
+            if claim.attempts > self.settings.max_attempts:
+                self._fail(claim, f"gave up after {claim.attempts - 1} attempts")
+            elif claim.kind == "plan":
+                self._plan(claim)
+            else:
+                from .training import run_training  # lazy: the only path to torch
+
+                run_training(self, claim)
+        except Exception as exc:  # a bug or bad data: record it, never lose the job silently
+            log.exception("job %s failed", claim.job_id)
+            self._fail(claim, f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}")
+        finally:
+            done.set()
+        return True
+
+    def run(self, stop: threading.Event, ready: threading.Event | None = None) -> None:
+        """Work until ``stop`` is set; sets ``ready`` once the planners are warmed up."""
+        warm_up()
+        if ready is not None:
+            ready.set()
+        while not stop.is_set():
+            try:
+                worked = self.run_once()
+            except OperationalError:
+                log.exception("database unavailable; retrying")
+                worked = False
+            if not worked:
+                stop.wait(self.settings.poll_s)
+
+    # -- job kinds --------------------------------------------------------------------
+    def _plan(self, claim: Claim) -> None:
+        with self.sessions() as session, session.begin():
+            job = session.get(Job, claim.job_id)
+            mission = session.get(Mission, job.mission_id)
+            request = MissionCreate.model_validate(mission.request)
+            mission_id, created_at = mission.id, mission.created_at
+            model = crud.active_model(session)
+            model_id, weights, model_name = (model.id, model.path, model.name) if model else (None, None, None)
+            mission.status = "running"
+        from pathlib import Path
+
+        started = time.time()
+        budget = max(0.1, request.time_budget_s - (started - created_at))  # time already spent queued counts
+        outcome = plan_mission(
+            request,
+            time_budget_s=min(budget, request.time_budget_s),
+            overhead_s=self.settings.overhead_s,
+            seed=self.settings.seed,
+            weights=Path(weights) if weights and Path(weights).exists() else None,
+            model_version=model_name,
+            device=self.settings.device,
+        )
+        outcome.summary["timings"]["queued_s"] = started - created_at
+        uses_model = outcome.summary["model_version"] is not None
+        with self.sessions() as session, session.begin():
+            if not self._finish_job(session, claim, "done"):
+                return
+            session.add(PlanResult(mission_id=mission_id, summary=outcome.summary, routes=outcome.routes))
+            session.execute(
+                update(Mission)
+                .where(Mission.id == mission_id)
+                .values(status="done", finished_at=time.time(), model_version_id=model_id if uses_model else None)
+            )
+
+    def _finish_job(self, session: Session, claim: Claim, status: str) -> bool:
+        result = session.execute(
+            update(Job)
+            .where(Job.id == claim.job_id, Job.claim_token == claim.token)
+            .values(status=status, lease_until=None)
+        )
+        return result.rowcount == 1
+
+    def _fail(self, claim: Claim, error: str) -> None:
+        with self.sessions() as session, session.begin():
+            if not self._finish_job(session, claim, "failed"):
+                return
+            job = session.get(Job, claim.job_id)
+            if job.mission_id is not None:
+                session.execute(
+                    update(Mission)
+                    .where(Mission.id == job.mission_id)
+                    .values(status="failed", error=error, finished_at=time.time())
+                )
+            if job.training_run_id is not None:
+                session.execute(
+                    update(TrainingRun)
+                    .where(TrainingRun.id == job.training_run_id)
+                    .values(status="failed", error=error, finished_at=time.time())
+                )
+
+
+_WARM = threading.Lock()
+_warmed = False
+
+
+def warm_up() -> None:
+    """Import and run the default planner once, so no mission pays its start-up cost."""
+    global _warmed
+    with _WARM:
+        if _warmed:
+            return
+        from .planning import DEFAULT_PLANNER
+
+        request = MissionCreate.model_validate(
+            {
+                "depot": {"lon": 0.0, "lat": 0.0},
+                "targets": [{"id": f"T{i}", "lon": 0.01 * i, "lat": 0.005 * i, "demand": 0.1} for i in range(1, 6)],
+                "fleet": [{"id": "U", "capacity": 1.0, "range_km": 10.0}],
+                "time_budget_s": 0.2,
+                "planner": DEFAULT_PLANNER,
+            }
+        )
+        plan_mission(request, time_budget_s=0.2, overhead_s=0.0, seed=0)
+        _warmed = True
+
+
+def start_embedded(
+    settings: Settings, sessions: sessionmaker[Session]
+) -> tuple[threading.Thread, threading.Event, threading.Event]:
+    """A worker thread inside the web process; returns (thread, stop, ready)."""
+    stop, ready = threading.Event(), threading.Event()
+    thread = threading.Thread(
+        target=Worker(settings, sessions).run, args=(stop, ready), name="uavplan-worker", daemon=True
+    )
+    thread.start()
+    return thread, stop, ready
+
+
+def serve_workers() -> None:
+    """One worker process (``uavplan worker``): settings from the environment, until SIGTERM/SIGINT."""
+    import signal
+
+    from .config import get_settings
+    from .db import make_engine, make_session_factory, upgrade
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    settings = get_settings()
+    engine = make_engine(settings.database_url)
+    upgrade(engine)
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    worker = Worker(settings, make_session_factory(engine))
+    log.info("worker %s ready", worker.name)
+    worker.run(stop)
+    engine.dispose()
