@@ -17,7 +17,6 @@ from app.geo import GEOD
 from app.main import create_app
 
 
-
 def zurich_small() -> dict:
     """Ten targets within ~3 km of a Zurich depot, one too heavy (100 kg) and one 200 km away (Munich);
     two UAVs of 5 kg and 20 km."""

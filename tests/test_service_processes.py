@@ -12,7 +12,6 @@ from pathlib import Path
 
 import httpx
 
-
 UAVPLAN = [sys.executable, "-c", "import sys; from app.cli import main; sys.exit(main())"]
 ROOT = Path(__file__).resolve().parents[1]
 
