@@ -121,7 +121,13 @@ def _cmd_bench(args) -> None:
     from models.io import read_instance
     from models.planners import get_planner
 
-    for name in args.planners:
+    limits = {}  # planner -> its own time limit ("name@seconds"), else --time-limit
+    for item in args.planners:
+        name, _, seconds = item.partition("@")
+        try:
+            limits[name] = _positive_float(seconds) if seconds else args.time_limit
+        except argparse.ArgumentTypeError as exc:
+            raise CliError(f"--planners: {item}: time limit {exc}") from None
         _planner(get_planner, name)
     instances, set_of = [], {}
     if args.chao:
@@ -135,7 +141,10 @@ def _cmd_bench(args) -> None:
             for instance in generate_set(config, args.count, args.seed):
                 instances.append(instance)
                 set_of[instance.name] = f"{args.distribution}-n{n}-k{args.uavs}"
-    records = bench.run(args.planners, instances, set_of, args.time_limit, args.seed, jobs=args.jobs)
+    records = []
+    for limit in dict.fromkeys(limits.values()):  # one run per distinct time limit, in order
+        names = [name for name, own in limits.items() if own == limit]
+        records += bench.run(names, instances, set_of, limit, args.seed, jobs=args.jobs)
     if args.chao:
         bks_path = Path(args.bks) if args.bks else CHAO_DIR / "bks.csv"
         markdown, rows = bench.chao_table(records, bench.read_bks(bks_path))
@@ -257,7 +266,9 @@ def _parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_generate)
 
     p = sub.add_parser("bench", help="compare planners; tables like the paper's Tables 2-3, or Chao gaps")
-    p.add_argument("--planners", type=_names, required=True, help="comma-separated planner names")
+    p.add_argument(
+        "--planners", type=_names, required=True, help="comma-separated planner names, each NAME or NAME@SECONDS"
+    )
     p.add_argument("--sizes", type=_int_list, default=[80, 100, 200, 300], help="N values (default 80,100,200,300)")
     p.add_argument("--uavs", type=int, default=6, help="K (default 6)")
     p.add_argument("--count", type=int, default=100, help="instances per size (default 100)")
@@ -265,7 +276,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--distribution", choices=("uniform", "clustered"), default="uniform")
     p.add_argument("--chao", help="Chao files instead: folder, files, or set names (p4,p7) of shared/benchmarks")
     p.add_argument("--bks", help="reference values for --chao (default shared/benchmarks/top_chao/bks.csv)")
-    p.add_argument("--time-limit", type=_positive_float, default=3.0, help="seconds per planner run (default 3)")
+    p.add_argument(
+        "--time-limit", type=_positive_float, default=3.0, help="seconds per run of planners without @S (default 3)"
+    )
     p.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
     p.add_argument("--pairs", type=_pairs, default=[], help="Wilcoxon pairs A:B,C:D")
     p.add_argument("--markdown", help="write the table as Markdown here")

@@ -93,3 +93,22 @@ def test_bad_time_limit_is_rejected_by_the_parser(generated):
     with pytest.raises(SystemExit) as info:
         main(["solve", str(generated), "--time-limit", "0"])
     assert info.value.code == 2
+
+
+def test_bench_gives_each_planner_its_own_time_limit(tmp_path):
+    """`uavplan bench --planners A@S,B` runs A with S seconds and B with --time-limit, into one table."""
+    import csv
+
+    records, table = tmp_path / "runs.csv", tmp_path / "table.md"
+    argv = ["bench", "--planners", "kmeans+alns@0.2,random+alns", "--sizes", "12", "--uavs", "2", "--count", "2",
+            "--time-limit", "0.4", "--records", str(records), "--markdown", str(table)]  # fmt: skip
+    assert main(argv) == 0
+    limits = {(row["planner"], float(row["time_limit"])) for row in csv.DictReader(records.open())}
+    assert limits == {("kmeans+alns", 0.2), ("random+alns", 0.4)}
+    assert "kmeans+alns" in table.read_text() and "random+alns" in table.read_text()
+
+
+def test_bench_rejects_a_bad_per_planner_limit(capsys):
+    """A per-planner time limit that is not a positive number is a one-line error."""
+    assert main(["bench", "--planners", "pyvrp@soon", "--sizes", "10", "--count", "1"]) == 2
+    assert "--planners: pyvrp@soon: time limit" in capsys.readouterr().err
