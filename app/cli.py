@@ -173,10 +173,18 @@ def _cmd_plot(args) -> None:
 
 
 def _cmd_train(args) -> None:
-    from models.neural import load_config, train_router
+    config = args.config or f"configs/{args.model}.json"
+    out = args.out or f"out/{args.model}_run"
+    if args.model == "cact":
+        from models.neural.cact import train_cact
+        from models.neural.cact_config import load_cact_config
 
-    result = train_router(load_config(args.config), args.out, resume=not args.no_resume, progress=True)
-    print(f"{args.out}: step {result.step}, best validation reward {result.best_val:.4f}, {result.wall_s:.0f} s")
+        result = train_cact(load_cact_config(config), out, resume=not args.no_resume, progress=True)
+    else:
+        from models.neural import load_config, train_router
+
+        result = train_router(load_config(config), out, resume=not args.no_resume, progress=True)
+    print(f"{out}: step {result.step}, best validation reward {result.best_val:.4f}, {result.wall_s:.0f} s")
 
 
 def _cmd_export(args) -> None:
@@ -292,10 +300,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="routes.png", help="PNG path (default routes.png)")
     p.set_defaults(func=_cmd_plot)
 
-    p = sub.add_parser("train", help="train a learned model (router: Transformer routing policy, POMO)")
-    p.add_argument("model", choices=("router",), help="which model to train")
-    p.add_argument("--config", default="configs/router.json", help="training config JSON (default configs/router.json)")
-    p.add_argument("--out", default="out/router_run", help="run folder: checkpoints, log.csv (default out/router_run)")
+    p = sub.add_parser(
+        "train", help="train a learned model (router: Transformer routing policy, POMO; cact: allocator, C-ACT)"
+    )
+    p.add_argument("model", choices=("router", "cact"), help="which model to train")
+    p.add_argument("--config", default=None, help="training config JSON (default configs/<model>.json)")
+    p.add_argument("--out", default=None, help="run folder: checkpoints, log.csv (default out/<model>_run)")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if the run folder has a checkpoint")
     p.set_defaults(func=_cmd_train)
 

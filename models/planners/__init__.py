@@ -78,3 +78,16 @@ for _allocator in ("random", "kmeans"):
     for _router in ("alns", "ortools", "trans", "trans-greedy"):
         register(f"{_allocator}+{_router}", lambda a=_allocator, r=_router: _hierarchical(a, r))
 register("pyvrp", _pyvrp)
+
+
+def _learned(allocation: str, pomo: bool, name: str) -> Planner:
+    """``greedy+trans`` / ``mcts+trans[-greedy]``: the learned allocator and router (imports torch when called)."""
+    from ..neural.alloc_planners import GreedyAllocPlanner, MCTSPlanner
+
+    planner_cls = MCTSPlanner if allocation == "mcts" else GreedyAllocPlanner
+    return planner_cls(name=name, pomo=pomo)
+
+
+register("greedy+trans", lambda: _learned("greedy", True, "greedy+trans"))
+register("mcts+trans", lambda: _learned("mcts", True, "mcts+trans"))
+register("mcts+trans-greedy", lambda: _learned("mcts", False, "mcts+trans-greedy"))

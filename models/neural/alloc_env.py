@@ -1,0 +1,257 @@
+"""The batched allocation environment: normalised missions, fleet state, mask of Eq. (21)-(22).
+
+The upper level assigns the targets of a mission one at a time, in a fixed
+order, to a UAV or to the virtual agent (Section 4.2.2). Everything here is a
+tensor over a batch of missions of different N and K (padding plus ``valid``
+masks), so a step loops over no mission in Python.
+
+Normalised frame (consistent with :mod:`.features`)
+---------------------------------------------------
+* **coordinates**: every point of the mission (targets, start and end bases)
+  is translated by the smallest x and y and divided by one scale factor s,
+  the larger side of their bounding box; ranges become ``L' = L_k / s``.
+* **demands and capacities**: relative to the fleet's largest finite capacity
+  Q_ref (1 if every capacity is unbounded): ``q' = q_i / Q_ref`` and
+  ``Q'_k = Q_k / Q_ref <= 1``, so one unit serves every UAV of the fleet
+  (a per-UAV unit, as the router uses, cannot be shared by K UAVs).
+  An unbounded capacity stays ``inf`` in the mask.
+* **prizes**: relative to the largest prize, ``p' = p_i / P``.
+
+Under the curriculum factor lambda (Eq. (35)) every capacity and range is
+multiplied by lambda before it enters the mask and the features.
+
+Target order
+------------
+Targets are decided by decreasing prize/demand ratio ``p_i / q_i`` (zero
+demand first; ties by index): the knapsack greedy order, so that the targets
+worth most per unit of payload get the first pick of the fleet's capacity and
+the virtual agent absorbs the tail when capacity runs out. The order depends
+only on the instance, so it is the same at training, greedy and MCTS time.
+
+Tensor layout of an :class:`AllocBatch` with ``n = 2 K_max + N_max`` nodes:
+nodes 0..K_max-1 are the start bases, K_max..2K_max-1 the end bases, then the
+targets in input order (padding after each part). Actions are 0 for the
+virtual agent and ``k + 1`` for UAV k, so ``label = action - 1`` with -1 the
+:data:`~models.planners.base.VIRTUAL_AGENT`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+import torch
+
+from ..problem import Instance
+
+__all__ = ["VIRTUAL", "AllocBatch", "AllocEnv", "AllocState", "Observation", "build_alloc_batch", "target_order"]
+
+#: Action index of the virtual agent (task rejection, Eq. (22)).
+VIRTUAL = 0
+
+
+def target_order(instance: Instance) -> np.ndarray:
+    """Targets by decreasing prize/demand ratio (zero demand first, ties by index); # [N]."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(instance.demand > 0, instance.prize / instance.demand, np.inf)
+    return np.lexsort((np.arange(instance.num_targets), -ratio))
+
+
+@dataclass(frozen=True)
+class AllocBatch:
+    """Missions padded to K_max UAVs and N_max targets, float64 (float32 goes to the network only)."""
+
+    xy: torch.Tensor  # [batch, n, 2] normalised coordinates
+    prize: torch.Tensor  # [batch, n] p', 0 at bases and padding
+    demand: torch.Tensor  # [batch, n] q', 0 at bases and padding
+    valid: torch.Tensor  # [batch, n] bool, False on padding
+    capacity: torch.Tensor  # [batch, K_max] lambda * Q' (inf: unbounded; 0 on padding)
+    range: torch.Tensor  # [batch, K_max] lambda * L' (0 on padding)
+    uav_valid: torch.Tensor  # [batch, K_max] bool
+    order: torch.Tensor  # [batch, N_max] long, node index of the target decided at step t
+    num_steps: torch.Tensor  # [batch] long, N of each mission
+
+    @property
+    def size(self) -> int:
+        """Number of missions (rows)."""
+        return self.xy.shape[0]
+
+    @property
+    def max_uavs(self) -> int:
+        """K_max."""
+        return self.capacity.shape[1]
+
+    @property
+    def max_steps(self) -> int:
+        """N_max."""
+        return self.order.shape[1]
+
+    def to(self, device: torch.device | str) -> AllocBatch:
+        """The batch on ``device``."""
+        return replace(self, **{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+
+    def expand(self, rows: int) -> AllocBatch:
+        """A one-mission batch seen as ``rows`` identical rows (views, no copy)."""
+        return replace(self, **{f.name: getattr(self, f.name).expand(rows, *getattr(self, f.name).shape[1:])
+                                for f in fields(self)})  # fmt: skip
+
+
+def build_alloc_batch(instances: Sequence[Instance], lam: float = 1.0) -> AllocBatch:
+    """Normalise and pad missions (see the module docstring); ``lam`` scales capacity and range (Eq. (35))."""
+    if not instances:
+        raise ValueError("a batch needs at least one mission.")
+    if not lam > 0:
+        raise ValueError("lam must be positive.")
+    b = len(instances)
+    k_max = max(i.num_uavs for i in instances)
+    n_max = max(i.num_targets for i in instances)
+    n = 2 * k_max + n_max
+    xy, prize, demand = np.zeros((b, n, 2)), np.zeros((b, n)), np.zeros((b, n))
+    valid = np.zeros((b, n), dtype=bool)
+    capacity, range_, uav_valid = np.zeros((b, k_max)), np.zeros((b, k_max)), np.zeros((b, k_max), dtype=bool)
+    order = np.full((b, n_max), 2 * k_max, dtype=np.int64)
+    for row, inst in enumerate(instances):
+        k, m = inst.num_uavs, inst.num_targets
+        points = np.concatenate([inst.start, inst.end, inst.xy])
+        offset = points.min(0)
+        extent = float((points.max(0) - offset).max())
+        scale = extent if extent > 0 else 1.0
+        finite = inst.capacity[np.isfinite(inst.capacity)]
+        q_ref = float(finite.max()) if finite.size else 1.0
+        top = float(inst.prize.max()) if m else 0.0
+        slots = np.concatenate([np.arange(k), k_max + np.arange(k), 2 * k_max + np.arange(m)])
+        xy[row, slots] = (points - offset) / scale
+        prize[row, 2 * k_max : 2 * k_max + m] = inst.prize / (top if top > 0 else 1.0)
+        demand[row, 2 * k_max : 2 * k_max + m] = inst.demand / q_ref
+        valid[row, slots] = True
+        capacity[row, :k] = lam * inst.capacity / q_ref
+        range_[row, :k] = lam * inst.range / scale
+        uav_valid[row, :k] = True
+        order[row, :m] = 2 * k_max + target_order(inst)
+    t = torch.from_numpy
+    return AllocBatch(
+        t(xy), t(prize), t(demand), t(valid), t(capacity), t(range_), t(uav_valid), t(order),
+        torch.tensor([i.num_targets for i in instances], dtype=torch.long),
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class AllocState:
+    """The fleet state s_t of every row: where each UAV's greedy path ends and what it has left."""
+
+    step: torch.Tensor  # [batch] long, targets decided so far (t)
+    position: torch.Tensor  # [batch, K_max] long, node of UAV k's last assigned target (or its start base)
+    load_left: torch.Tensor  # [batch, K_max] Delta Q_k = lambda Q'_k - assigned demand
+    range_left: torch.Tensor  # [batch, K_max] Delta L_k = lambda L'_k - length of start -> assigned targets
+    actions: torch.Tensor  # [batch, N_max] long, action taken at each step (0 where not decided)
+
+    def rows(self, index: torch.Tensor | slice) -> AllocState:
+        """The states of some rows."""
+        return AllocState(*(getattr(self, f.name)[index] for f in fields(self)))
+
+    @staticmethod
+    def cat(states: Sequence[AllocState]) -> AllocState:
+        """Rows of several states stacked into one batch."""
+        return AllocState(*(torch.cat([getattr(s, f.name) for s in states]) for f in fields(AllocState)))
+
+
+@dataclass(frozen=True)
+class Observation:
+    """The target of step t and its legs, shared by the mask, the policy and the step."""
+
+    node: torch.Tensor  # [batch] long, node index of target i_t
+    demand: torch.Tensor  # [batch] q'_{i_t}
+    to_target: torch.Tensor  # [batch, K_max] c(current_k, i_t)
+    mask: torch.Tensor  # [batch, K_max + 1] bool, column 0 the virtual agent
+    live: torch.Tensor  # [batch] bool, the row still has a target to decide
+
+
+class AllocEnv:
+    """Vectorised dynamics of one :class:`AllocBatch`.
+
+    Parameters
+    ----------
+    batch
+        The missions.
+    virtual_agent
+        Allow the virtual agent at every step (Eq. (22)). ``False`` is the
+        ablation: the virtual agent is allowed only where no UAV is feasible,
+        which keeps the action space non-empty.
+    """
+
+    def __init__(self, batch: AllocBatch, virtual_agent: bool = True) -> None:
+        self.batch = batch
+        self.virtual_agent = virtual_agent
+        self.rows = torch.arange(batch.size, device=batch.xy.device)  # [batch]
+        k = batch.max_uavs
+        self.ends = batch.xy[:, k : 2 * k]  # [batch, K_max, 2]
+
+    def reset(self) -> AllocState:
+        """Every UAV at its start base with its (lambda-scaled) capacity and range; no target decided."""
+        b = self.batch
+        k = b.max_uavs
+        return AllocState(
+            step=torch.zeros(b.size, dtype=torch.long, device=b.xy.device),
+            position=torch.arange(k, device=b.xy.device).expand(b.size, k).clone(),
+            load_left=b.capacity.clone(),
+            range_left=b.range.clone(),
+            actions=torch.zeros(b.size, b.max_steps, dtype=torch.long, device=b.xy.device),
+        )
+
+    def done(self, state: AllocState) -> torch.Tensor:
+        """Rows with every target decided; # [batch] bool."""
+        return state.step >= self.batch.num_steps
+
+    def observe(self, state: AllocState) -> Observation:
+        """Target i_t and the mask of Eq. (21)-(22).
+
+        UAV k may take i_t when ``Delta Q_k >= q_{i_t}`` and
+        ``Delta L_k >= c(current_k, i_t) + c(i_t, end_k)`` (the paper's c~ with
+        UAV k's own end base), so the greedy path start -> assigned targets
+        -> end always fits the range. Finished rows allow only the virtual agent.
+        """
+        b = self.batch
+        live = ~self.done(state)  # [batch]
+        t = state.step.clamp(max=max(b.max_steps - 1, 0))
+        node = b.order[self.rows, t]  # [batch]
+        here = b.xy[self.rows, node]  # [batch, 2]
+        xy_k = b.xy.gather(1, state.position[..., None].expand(-1, -1, 2))  # [batch, K_max, 2]
+        to_target = torch.linalg.vector_norm(xy_k - here[:, None], dim=-1)  # [batch, K_max]
+        to_end = torch.linalg.vector_norm(self.ends - here[:, None], dim=-1)  # [batch, K_max]
+        demand = b.demand[self.rows, node]  # [batch]
+        fits = b.uav_valid & live[:, None] & (demand[:, None] <= state.load_left)
+        fits &= to_target + to_end <= state.range_left  # Eq. (21)
+        virtual = torch.ones_like(live) if self.virtual_agent else ~fits.any(1)  # Eq. (22)
+        return Observation(node, demand, to_target, torch.cat([virtual[:, None], fits], 1), live)
+
+    def step(self, state: AllocState, obs: Observation, action: torch.Tensor) -> AllocState:
+        """The state after ``action`` (# [batch] long, 0 virtual, k + 1 UAV k); finished rows stay as they are."""
+        k_max = self.batch.max_uavs
+        uav = obs.live & (action != VIRTUAL)  # [batch]
+        chosen = torch.nn.functional.one_hot((action - 1).clamp(min=0), k_max).bool() & uav[:, None]  # [batch, K]
+        t = state.step.clamp(max=max(self.batch.max_steps - 1, 0))
+        actions = state.actions
+        if actions.shape[1]:
+            actions = actions.scatter(
+                1, t[:, None], torch.where(obs.live, action, state.actions[self.rows, t])[:, None]
+            )
+        return AllocState(
+            step=state.step + obs.live.long(),
+            position=torch.where(chosen, obs.node[:, None], state.position),
+            load_left=state.load_left - torch.where(chosen, obs.demand[:, None], 0.0),
+            range_left=state.range_left - torch.where(chosen, obs.to_target, 0.0),
+            actions=actions,
+        )
+
+    def labels(self, actions: torch.Tensor) -> list[np.ndarray]:
+        """Per mission, the label of every target (0..K-1, or -1 for the virtual agent); each # [N]."""
+        b = self.batch
+        acts, order, steps = actions.cpu().numpy(), b.order.cpu().numpy(), b.num_steps.cpu().numpy()
+        out = []
+        for row in range(b.size):
+            m = int(steps[row])
+            labels = np.full(m, -1, dtype=np.int64)
+            labels[order[row, :m] - 2 * b.max_uavs] = acts[row, :m] - 1
+            out.append(labels)
+        return out

@@ -1,0 +1,91 @@
+"""The learned allocator: target order, the masks of Eq. (21)-(22), any fleet size, batching."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from models.generate import GeneratorConfig, generate
+from models.neural.alloc_env import AllocEnv, build_alloc_batch, target_order
+from models.neural.allocator import AllocatorPolicy, allocation_rollout
+from models.neural.config import PolicyConfig
+from models.neural.decode import Greedy, Sampling
+from models.problem import TOLERANCE, Instance
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Small tensors run fastest on one thread, above all on a busy machine."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def policy() -> AllocatorPolicy:
+    """A randomly initialised allocator (seed 0)."""
+    torch.manual_seed(0)
+    return AllocatorPolicy(PolicyConfig()).eval()
+
+
+def _allocate(policy, instances, strategy, virtual_agent=True):
+    batch = build_alloc_batch(instances)
+    with torch.no_grad():
+        result = allocation_rollout(policy, batch, strategy, virtual_agent=virtual_agent)
+    return AllocEnv(batch).labels(result.state.actions)
+
+
+def test_targets_are_decided_by_decreasing_prize_per_demand():
+    """Ratios 1, 4 and inf (zero demand) give the order T2, T1, T0; equal ratios keep index order."""
+    inst = Instance([0, 0], [[1, 0], [2, 0], [3, 0], [4, 0]], [1, 2, 3, 2], [1, 0.5, 0, 0.5], [1], [10])
+    assert target_order(inst).tolist() == [2, 1, 3, 0]
+
+
+def test_a_target_no_uav_can_carry_goes_to_the_virtual_agent(policy):
+    """T0 weighs 3 > both capacities (1, 2), so every sampled allocation rejects it."""
+    inst = Instance([0, 0], [[1, 0], [0, 1]], [5, 1], [3, 0.5], [1, 2], [10, 10])
+    for seed in range(20):
+        labels = _allocate(policy, [inst], Sampling(torch.Generator().manual_seed(seed)))[0]
+        assert labels[0] == -1 and labels[1] in (-1, 0, 1)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_sampled_allocations_respect_every_uav_capacity_and_range(policy, seed):
+    """Property: each UAV's load fits Q_k and its greedy path start -> targets (in order) -> end fits L_k."""
+    rng = np.random.default_rng(seed)
+    config = GeneratorConfig(num_targets=int(rng.integers(20, 60)), num_uavs=int(rng.integers(2, 7)),
+                             capacity=(0.3, 0.8), range=(1.0, 2.0))  # fmt: skip
+    instances = [generate(config, rng) for _ in range(3)]
+    all_labels = _allocate(policy, instances, Sampling(torch.Generator().manual_seed(seed)))
+    for inst, labels in zip(instances, all_labels, strict=True):
+        assert labels.shape == (inst.num_targets,) and set(labels.tolist()) <= set(range(-1, inst.num_uavs))
+        order = target_order(inst)
+        for k in range(inst.num_uavs):
+            mine = [i for i in order if labels[i] == k]  # in assignment order
+            assert inst.demand[mine].sum() <= inst.capacity[k] + TOLERANCE
+            path = [inst.start_node(k), *mine, inst.end_node(k)]
+            assert inst.dist[path[:-1], path[1:]].sum() <= inst.range[k] + TOLERANCE
+        assert (labels >= 0).any()  # the sampling does use the fleet
+
+
+def test_without_the_virtual_agent_every_feasible_target_is_assigned(policy):
+    """With ample capacity and range every UAV is always feasible, so the ablation rejects nothing."""
+    config = GeneratorConfig(num_targets=30, num_uavs=3, capacity=(100, 100), range=(1000, 1000))
+    inst = generate(config, np.random.default_rng(1))
+    labels = _allocate(policy, [inst], Sampling(torch.Generator().manual_seed(0)), virtual_agent=False)[0]
+    assert (labels >= 0).all()
+
+
+def test_one_network_allocates_fleets_of_six_and_nine_and_batches_them(policy):
+    """Same weights on K = 6 and K = 9; a padded mixed batch gives each mission its own greedy allocation."""
+    six = generate(GeneratorConfig(num_targets=40, num_uavs=6), np.random.default_rng(6))
+    nine = generate(GeneratorConfig(num_targets=25, num_uavs=9), np.random.default_rng(9))
+    alone = [_allocate(policy, [inst], Greedy())[0] for inst in (six, nine)]
+    together = _allocate(policy, [six, nine], Greedy())
+    assert alone[0].max() < 6 and alone[1].max() < 9
+    sampled = _allocate(policy, [nine] * 4, Sampling(torch.Generator().manual_seed(0)))
+    assert max(labels.max() for labels in sampled) >= 6  # UAVs beyond the sixth are used too
+    for a, b in zip(alone, together, strict=True):
+        np.testing.assert_array_equal(a, b)

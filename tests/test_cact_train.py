@@ -1,0 +1,89 @@
+"""C-ACT training (Algorithm 1, Phases II-III): configs, the lambda schedule, a smoke run, resume, export, CLI."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from app.cli import main
+from models.neural.allocator import load_allocator_weights
+from models.neural.cact import export_cact, train_cact
+from models.neural.cact_config import CactTrainConfig, load_cact_config
+from models.neural.checkpoint import load_checkpoint, load_weights, manifest_path
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+SMOKE = CONFIGS / "cact_smoke.json"
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Small tensors run fastest on one thread, above all on a busy machine."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.mark.parametrize("name", ["cact.json", "cact_smoke.json"])
+def test_config_files_map_one_to_one_onto_the_dataclass(name):
+    """Each shipped config loads, keeps 128 / 3 layers / 8 heads and lambda 1.4 -> 1.0, and round-trips."""
+    raw = json.loads((CONFIGS / name).read_text())
+    config = load_cact_config(CONFIGS / name)
+    assert config.to_dict() == raw
+    assert (config.allocator.d_model, config.allocator.num_layers, config.allocator.num_heads) == (128, 3, 8)
+    assert (config.lambda_start, config.lambda_end, config.allocator.tanh_clip) == (1.4, 1.0, 10.0)
+
+
+@pytest.mark.parametrize(
+    ("defect", "change", "message"),
+    [
+        ("UnknownKey", lambda raw: raw | {"batchsize": 3}, "config has unknown key\\(s\\): batchsize"),
+        ("MissingAllocator", lambda raw: {k: v for k, v in raw.items() if k != "allocator"}, "'allocator' object"),
+        ("LambdaBelowOne", lambda raw: raw | {"lambda_end": 0.9}, "1 <= lambda_end <= lambda_start"),
+        ("NoSteps", lambda raw: raw | {"phase2_steps": 0, "phase3_steps": 0}, "not both 0"),
+        ("FleetEmpty", lambda raw: raw | {"data": raw["data"] | {"num_uavs": [0, 3]}}, "num_uavs must be a range"),
+    ],
+)
+def test_invalid_configs_are_rejected_by_name(defect, change, message):
+    """A config with a defect raises ValueError saying what is wrong."""
+    with pytest.raises(ValueError, match=message):
+        CactTrainConfig.from_dict(change(json.loads(SMOKE.read_text())))
+
+
+def test_lambda_follows_the_cosine_schedule_then_stays_one():
+    """Phase II of 3 steps: 1.4, 1.2 (= 1 + 0.2 (1 + cos(pi/2))), 1.0; Phase III and the ablation: 1."""
+    config = load_cact_config(SMOKE)
+    assert [round(config.lam(s), 12) for s in range(4)] == [1.4, 1.2, 1.0, 1.0]
+    assert {replace(config, curriculum=False).lam(s) for s in range(4)} == {1.0}
+
+
+def test_smoke_run_checkpoints_resumes_and_exports(tmp_path):
+    """3 Phase II + 1 Phase III steps write checkpoints; resuming with one more Phase III step ends at step 5."""
+    config = load_cact_config(SMOKE)
+    first = train_cact(config, tmp_path / "run", progress=False)
+    assert first.step == 4 and load_checkpoint(tmp_path / "run" / "latest.pt").step == 4
+    rows = (tmp_path / "run" / "log.csv").read_text().splitlines()
+    assert [r.split(",")[:3] for r in rows[1:]] == [["1", "II", "1.4000"], ["2", "II", "1.2000"],
+                                                    ["3", "II", "1.0000"], ["4", "III", "1.0000"]]  # fmt: skip
+    second = train_cact(replace(config, phase3_steps=2), tmp_path / "run", progress=False)
+    assert second.step == 5 and len((tmp_path / "run" / "log.csv").read_text().splitlines()) == 6
+    manifest = export_cact(tmp_path / "run", tmp_path / "w" / "allocator.pt", tmp_path / "w" / "router.pt", "latest")
+    assert manifest == manifest_path(tmp_path / "w" / "allocator.pt")
+    info = json.loads(manifest.read_text())
+    digest = hashlib.sha256((tmp_path / "w" / "allocator.pt").read_bytes()).hexdigest()
+    assert info["steps"] == 5 and info["sha256"]["allocator"] == digest
+    allocator = load_allocator_weights(tmp_path / "w" / "allocator.pt")
+    for name, tensor in allocator.state_dict().items():
+        assert torch.equal(tensor, second.allocator.state_dict()[name].cpu())
+    assert load_weights(tmp_path / "w" / "router.pt").config.d_model == 128
+
+
+def test_cli_trains_cact(tmp_path, capsys):
+    """`uavplan train cact --config configs/cact_smoke.json --out RUN` exits 0 and reports step 4."""
+    assert main(["train", "cact", "--config", str(SMOKE), "--out", str(tmp_path / "run")]) == 0
+    assert f"{tmp_path / 'run'}: step 4" in capsys.readouterr().out

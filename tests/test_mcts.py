@@ -1,0 +1,113 @@
+"""MCTS allocation (Section 4.4) and the learned planners: time budget, feasibility, determinism, cache."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from models.generate import GeneratorConfig, generate
+from models.neural.alloc_planners import GreedyAllocPlanner, MCTSPlanner
+from models.neural.alloc_reward import AllocationScorer
+from models.neural.allocator import AllocatorPolicy, save_allocator_weights
+from models.neural.checkpoint import save_weights
+from models.neural.config import PolicyConfig
+from models.neural.mcts import MCTSConfig, search_allocation
+from models.neural.policy import RoutingPolicy
+from models.planners import get_planner
+from models.planners.base import Deadline, feasible_routes
+from models.problem import evaluate, violations
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Small tensors run fastest on one thread, above all on a busy machine."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def nets(tmp_path_factory):
+    """Randomly initialised allocator and router (seed 0), in memory and as weights files."""
+    torch.manual_seed(0)
+    allocator, router = AllocatorPolicy(PolicyConfig()).eval(), RoutingPolicy(PolicyConfig()).eval()
+    folder = tmp_path_factory.mktemp("weights")
+    paths = save_allocator_weights(allocator, folder / "allocator.pt"), save_weights(router, folder / "router.pt")
+    return allocator, router, paths
+
+
+def _mission(n, k, seed=0):
+    return generate(GeneratorConfig(num_targets=n, num_uavs=k), np.random.default_rng([n, k, seed]))
+
+
+def _planner(nets, **options) -> MCTSPlanner:
+    _, _, (allocator, router) = nets
+    return MCTSPlanner(allocator_weights=allocator, router_weights=router, device="cpu", **options)
+
+
+def test_mcts_keeps_its_time_budget_and_plans_feasibly(nets):
+    """N = 60, K = 3, 2 s: the plan comes within the limit (+0.3 s) and needs no repair."""
+    mission = _mission(60, 3)
+    plan = _planner(nets).solve(mission, 2.0, seed=0)
+    assert plan.wall_s < 2.3
+    assert violations(mission, plan) == []
+    assert feasible_routes(mission, plan.routes) == plan.routes
+
+
+@pytest.mark.parametrize("simulations", [1, 5, 40])
+def test_any_simulation_count_plans_and_tau_zero_repeats(nets, simulations):
+    """N = 12, K = 2 with a generous clock: the same seed gives the same feasible plan (tau = 0)."""
+    mission = _mission(12, 2)
+    planner = _planner(nets, simulations=simulations, pomo=False)
+    first, second = planner.solve(mission, 60.0, seed=3), planner.solve(mission, 60.0, seed=3)
+    assert violations(mission, first) == [] and first.routes == second.routes
+
+
+def test_sampling_at_tau_one_repeats_for_a_seed(nets):
+    """tau = 1 draws each step's action from the visit counts with the seeded generator."""
+    mission = _mission(12, 2, seed=1)
+    planner = _planner(nets, simulations=10, tau=1.0, pomo=False)
+    assert planner.solve(mission, 60.0, seed=7).routes == planner.solve(mission, 60.0, seed=7).routes
+
+
+def test_search_is_never_worse_than_the_greedy_allocation(nets):
+    """The root's greedy completion is an evaluated leaf, so the search's J is at least greedy's J."""
+    allocator, router, (allocator_path, router_path) = nets
+    mission = _mission(20, 3)
+    greedy = GreedyAllocPlanner(pomo=False, allocator_weights=allocator_path, router_weights=router_path)
+    greedy_j = evaluate(mission, greedy.solve(mission, 10.0, 0)).objective
+    scorer = AllocationScorer(mission, router)
+    result = search_allocation(mission, allocator, scorer, MCTSConfig(simulations=8), Deadline(60.0),
+                               np.random.default_rng(0))  # fmt: skip
+    assert result.value >= greedy_j - 1e-9
+    assert result.simulations >= 8 and result.labels.shape == (20,)
+
+
+def test_the_route_cache_routes_each_uav_target_set_once(nets):
+    """Scoring the same allocation twice routes its two non-empty UAVs once and gives the same J."""
+    _, router, _ = nets
+    mission = _mission(10, 3)
+    labels = np.array([0, 0, 1, 1, -1, 0, 1, -1, 0, 1])
+    scorer = AllocationScorer(mission, router)
+    (j1,), _ = scorer.score([labels])
+    (j2,), _ = scorer.score([labels.copy()])
+    assert scorer.routed == 2 and j1 == j2
+
+
+def test_learned_planners_are_registered_and_name_missing_weights(tmp_path):
+    """The registry builds all three; a missing allocator file raises FileNotFoundError saying so."""
+    names = {get_planner(n).name for n in ("greedy+trans", "mcts+trans", "mcts+trans-greedy")}
+    assert names == {"greedy+trans", "mcts+trans", "mcts+trans-greedy"}
+    assert get_planner("mcts+trans-greedy").pomo is False
+    with pytest.raises(FileNotFoundError, match="allocator weights not found"):
+        MCTSPlanner(allocator_weights=tmp_path / "none.pt").solve(_mission(5, 2), 1.0, 0)
+
+
+def test_invalid_search_options_are_rejected():
+    """Zero simulations or a negative temperature raise ValueError."""
+    with pytest.raises(ValueError, match="simulations and leaf_batch must be positive"):
+        MCTSPlanner(simulations=0)
+    with pytest.raises(ValueError, match="c_puct and tau must be >= 0"):
+        MCTSConfig(tau=-1.0)
