@@ -46,6 +46,11 @@ class Settings(BaseSettings):
     max_attempts: int = Field(default=3, gt=0, description="Claims of one job before its mission fails.")
     seed: int = Field(default=0, description="Planner seed.")
     max_train_steps: int = Field(default=200, gt=0, description="Largest retraining run /admin/retrain accepts.")
+    train_config: Path = Field(
+        default=_ROOT / "configs" / "router.json",
+        description="Router training config a retraining starts from (the request sets steps and batch size); "
+        "its fixed validation set decides whether the new version becomes active.",
+    )
 
 
 @lru_cache

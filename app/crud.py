@@ -7,25 +7,38 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
+import shutil
 import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Literal
 
 from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from .schemas import MissionCreate
-from .tables import Job, Mission, ModelVersion, PlanResult, TrainingRun
+from .tables import Job, Mission, ModelVersion, PlanResult, TrainingRun, new_id
 
 __all__ = [
     "IdempotencyConflict",
+    "Outcome",
+    "TrainedVersion",
+    "activate",
     "active_model",
     "create_training_run",
+    "file_sha256",
+    "finish_training_run",
     "get_mission",
     "list_missions",
     "list_model_versions",
     "register_shipped_weights",
     "submit_mission",
+    "validation_set_key",
 ]
+
+log = logging.getLogger("uavplan.crud")
 
 
 class IdempotencyConflict(Exception):
@@ -97,17 +110,89 @@ def list_model_versions(session: Session) -> list[ModelVersion]:
     return list(session.scalars(select(ModelVersion).order_by(ModelVersion.id)))
 
 
-def register_shipped_weights(session: Session, path) -> None:
-    """Record the shipped router weights as the first, active version (once)."""
-    if not path.exists() or session.scalar(select(ModelVersion).where(ModelVersion.name == "router-shipped")):
-        return
-    session.add(
-        ModelVersion(kind="router", name="router-shipped", path=str(path), active=active_model(session) is None)
-    )
+def validation_set_key(config: dict) -> str:
+    """A short name of a router config's fixed validation set: its size, seed and data distribution.
+
+    ``config`` is the JSON form of a ``RouterTrainConfig`` (as in ``config.json`` of a run and in
+    a weights manifest). Two validation rewards are comparable only under the same key.
+    """
+    data = json.dumps(config["data"], sort_keys=True)
+    return f"n{config['val_size']}-seed{config['val_seed']}-{hashlib.sha256(data.encode()).hexdigest()[:12]}"
+
+
+def file_sha256(path: Path) -> str:
+    """The sha256 (hex) of a file's bytes."""
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def register_shipped_weights(session: Session, weights_dir: Path) -> ModelVersion | None:
+    """Register ``weights_dir/router.pt`` (with its manifest) as a router version, once per sha256.
+
+    The validation reward is the manifest's ``final_metrics.best_val_reward``, on the validation
+    set of the manifest's config. The file is copied to ``router-shipped-<sha12>.pt`` so that the
+    version keeps its weights when ``router.pt`` is replaced later (a replacement is a new version).
+    The version is active only if no other router version is. Returns the version, or None when
+    there are no shipped weights or the manifest does not describe them.
+    """
+    weights = weights_dir / "router.pt"
+    manifest_file = weights.with_name("router.manifest.json")
+    if not (weights.is_file() and manifest_file.is_file()):
+        return None
+    digest = file_sha256(weights)
+    manifest = json.loads(manifest_file.read_text())
+    if manifest.get("sha256") != digest:
+        log.warning("%s does not describe %s (sha256 differs); not registered", manifest_file, weights)
+        return None
+    for _ in range(2):  # a second try after a concurrent start-up registered first
+        known = session.scalar(select(ModelVersion).where(ModelVersion.sha256 == digest).order_by(ModelVersion.id))
+        if known is not None:
+            return known
+        name = f"router-shipped-{digest[:12]}"
+        version = ModelVersion(
+            kind="router",
+            name=name,
+            path=str(_keep_copy(weights, manifest_file, weights_dir / f"{name}.pt")),
+            sha256=digest,
+            val_set=validation_set_key(manifest["config"]),
+            val_reward=manifest["final_metrics"]["best_val_reward"],
+            active=active_model(session) is None,
+        )
+        session.add(version)
+        try:
+            session.commit()
+            return version
+        except IntegrityError:
+            session.rollback()
+    return None
+
+
+def _keep_copy(weights: Path, manifest: Path, copy: Path) -> Path:
+    """``weights`` (and its manifest) copied to ``copy``; ``weights`` itself where that cannot be written."""
     try:
-        session.commit()
-    except IntegrityError:  # another process registered it first
-        session.rollback()
+        if not copy.exists():
+            for source, target in ((manifest, copy.with_name(copy.stem + ".manifest.json")), (weights, copy)):
+                tmp = target.with_name(target.name + f".{new_id()[:8]}.tmp")
+                shutil.copyfile(source, tmp)
+                tmp.replace(target)
+        return copy
+    except OSError as exc:  # a read-only weights folder
+        log.warning("cannot copy %s to %s (%s); the version points at the file itself", weights, copy, exc)
+        return weights
+
+
+def activate(session: Session, version_id: int) -> None:
+    """Make version ``version_id`` the active one of its kind (and no other); commits."""
+    version = session.get(ModelVersion, version_id)
+    if version is None:
+        raise ValueError(f"model version {version_id} does not exist.")
+    session.execute(update(ModelVersion).where(ModelVersion.kind == version.kind).values(active=False))
+    session.flush()
+    version.active = True
+    session.commit()
 
 
 def create_training_run(session: Session, model: str, config: dict) -> TrainingRun:
@@ -120,17 +205,82 @@ def create_training_run(session: Session, model: str, config: dict) -> TrainingR
     return run
 
 
-def activate_if_better(session: Session, version: ModelVersion) -> bool:
-    """Make ``version`` active if it validates at least as well as the active one; commits."""
-    current = active_model(session, version.kind)
-    better = (
-        current is None or current.val_reward is None or (version.val_reward or float("-inf")) >= current.val_reward
+#: How a training run ended: its version became active, was kept inactive, the job was no longer
+#: this worker's (``lost``), or another version became active since the baseline was scored (``stale``).
+Outcome = Literal["activated", "kept", "lost", "stale"]
+
+
+@dataclass(frozen=True)
+class TrainedVersion:
+    """A trained router file to register, with its reward on the validation set ``val_set``."""
+
+    name: str
+    path: str
+    sha256: str
+    val_set: str
+    val_reward: float
+
+
+def finish_training_run(
+    session: Session,
+    *,
+    job_id: int,
+    token: str,
+    run_id: int,
+    trained: TrainedVersion,
+    baseline_id: int | None,
+    baseline_reward: float | None,
+    progress: dict,
+) -> Outcome:
+    """Register a run's version and end its job, in one transaction; commits unless lost or stale.
+
+    The version becomes active iff there was no active version (``baseline_id`` None), the
+    baseline's weights could not be scored (``baseline_reward`` None), or
+    ``trained.val_reward >= baseline_reward``, both measured on the same validation set. All of
+    it holds only while ``baseline_id`` is still the active version: otherwise nothing is written
+    and the answer is ``stale`` (score the new active version and call again).
+    """
+    done = session.execute(
+        update(Job).where(Job.id == job_id, Job.claim_token == token).values(status="done", lease_until=None)
     )
+    if done.rowcount != 1:
+        session.rollback()
+        return "lost"
+    current = session.scalar(
+        select(ModelVersion.id).where(ModelVersion.kind == "router", ModelVersion.active.is_(True)).with_for_update()
+    )
+    if current != baseline_id:
+        session.rollback()
+        return "stale"
+    version = ModelVersion(kind="router", training_run_id=run_id, **asdict(trained))
+    session.add(version)
+    better = baseline_id is None or baseline_reward is None or trained.val_reward >= baseline_reward
     if better:
-        session.execute(update(ModelVersion).where(ModelVersion.kind == version.kind).values(active=False))
-        version.active = True
-    session.commit()
-    return better
+        session.execute(update(ModelVersion).where(ModelVersion.kind == "router").values(active=False))
+    session.flush()
+    version.active = better
+    session.flush()
+    session.execute(
+        update(TrainingRun)
+        .where(TrainingRun.id == run_id)
+        .values(
+            status="done",
+            finished_at=time.time(),
+            progress=progress,
+            model_version_id=version.id,
+            val_set=trained.val_set,
+            val_reward=trained.val_reward,
+            baseline_model_version_id=baseline_id,
+            baseline_val_reward=baseline_reward,
+            activated=better,
+        )
+    )
+    try:
+        session.commit()
+    except IntegrityError:  # a concurrent run activated its version first (one active per kind)
+        session.rollback()
+        return "stale"
+    return "activated" if better else "kept"
 
 
 def now() -> float:

@@ -35,7 +35,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         upgrade(engine)
         app.state.sessions = make_session_factory(engine)
         with app.state.sessions() as session:
-            crud.register_shipped_weights(session, cfg.weights_dir / "router.pt")
+            crud.register_shipped_weights(session, cfg.weights_dir)
         stop = None
         if cfg.embedded_worker:
             from .worker import start_embedded

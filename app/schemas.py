@@ -137,6 +137,9 @@ class MissionPublic(BaseModel):
     created_at: float
     finished_at: float | None = None
     error: str | None = None
+    model_version_id: int | None = Field(
+        default=None, description="The learned-model version that planned it (the active one at job start)."
+    )
     summary: MissionSummary | None = None
     request: MissionCreate | None = None
 
@@ -150,9 +153,12 @@ class ModelVersionPublic(BaseModel):
     id: int
     kind: str
     name: str
-    val_reward: float | None
+    sha256: str | None = Field(description="sha256 of the weights file.")
+    val_set: str | None = Field(description="The fixed validation set val_reward was measured on.")
+    val_reward: float | None = Field(description="Mean greedy reward on val_set (normalised objective).")
     active: bool
     created_at: float
+    training_run_id: int | None = Field(description="The training run that made it; null for shipped weights.")
 
 
 class ModelVersionsPublic(BaseModel):
@@ -173,8 +179,13 @@ class TrainingRunPublic(BaseModel):
     id: int
     model: str
     status: Status
-    progress: dict[str, float]
+    progress: dict[str, float] = Field(description="step, steps; once done also the trainer's best_val.")
     error: str | None
-    model_version_id: int | None
+    model_version_id: int | None = Field(description="The version the run registered (once done).")
+    val_set: str | None = Field(description="The fixed validation set both scores below were measured on.")
+    val_reward: float | None = Field(description="The new version's mean greedy reward on val_set.")
+    baseline_model_version_id: int | None = Field(description="The version that was active when the run ended.")
+    baseline_val_reward: float | None = Field(description="Its reward on the same val_set (null: none to beat).")
+    activated: bool | None = Field(description="Whether the new version became active (val_reward >= baseline).")
     created_at: float
     finished_at: float | None

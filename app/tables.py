@@ -10,7 +10,7 @@ import time
 import uuid
 from typing import Any
 
-from sqlalchemy import JSON, Boolean, Float, ForeignKey, Integer, String, Text
+from sqlalchemy import JSON, Boolean, Float, ForeignKey, Index, Integer, String, Text, text
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 __all__ = ["Base", "Job", "Mission", "ModelVersion", "PlanResult", "TrainingRun", "new_id"]
@@ -74,14 +74,29 @@ class Job(Base):
 
 
 class ModelVersion(Base):
-    """A set of learned-model weights; at most one per kind is active."""
+    """A set of learned-model weights; at most one per kind is active (a partial unique index).
+
+    ``val_reward`` is the mean greedy reward on the fixed validation set named by ``val_set``
+    (:func:`app.crud.validation_set_key`); scores are comparable only within one ``val_set``.
+    """
 
     __tablename__ = "model_versions"
+    __table_args__ = (
+        Index(
+            "uq_model_versions_one_active",
+            "kind",
+            unique=True,
+            sqlite_where=text("active"),
+            postgresql_where=text("active"),
+        ),
+    )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     kind: Mapped[str] = mapped_column(String(16))  # "router"
     name: Mapped[str] = mapped_column(String(64), unique=True)
     path: Mapped[str] = mapped_column(Text)
+    sha256: Mapped[str | None] = mapped_column(String(64), index=True)
+    val_set: Mapped[str | None] = mapped_column(String(64))
     val_reward: Mapped[float | None] = mapped_column(Float)
     active: Mapped[bool] = mapped_column(Boolean, default=False)
     created_at: Mapped[float] = mapped_column(Float, default=time.time)
@@ -89,7 +104,8 @@ class ModelVersion(Base):
 
 
 class TrainingRun(Base):
-    """A retraining started by POST /admin/retrain, with its progress."""
+    """A retraining started by POST /admin/retrain, with its progress and, once done, the validation
+    scores of the new version and of the version that was active (``baseline``) on the same set."""
 
     __tablename__ = "training_runs"
 
@@ -100,5 +116,10 @@ class TrainingRun(Base):
     progress: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     error: Mapped[str | None] = mapped_column(Text)
     model_version_id: Mapped[int | None] = mapped_column(ForeignKey("model_versions.id"))
+    val_set: Mapped[str | None] = mapped_column(String(64))
+    val_reward: Mapped[float | None] = mapped_column(Float)
+    baseline_model_version_id: Mapped[int | None] = mapped_column(Integer)
+    baseline_val_reward: Mapped[float | None] = mapped_column(Float)
+    activated: Mapped[bool | None] = mapped_column(Boolean)
     created_at: Mapped[float] = mapped_column(Float, default=time.time)
     finished_at: Mapped[float | None] = mapped_column(Float)

@@ -6,6 +6,11 @@ rows), then an ``UPDATE ... WHERE`` conditional on that same state, which is the
 SQLite (no SKIP LOCKED there). Each claim gets a fresh token; heartbeats and the final write are
 conditional on it, so a worker that lost its lease cannot overwrite its successor. A worker that
 dies stops heartbeating, its lease runs out and another worker takes the job up again.
+
+A planning job reads the active model version once, when it starts, and plans with that
+version's weights file to the end; a version activated meanwhile is used from the next job on
+(each version has its own file, and loaded policies are cached per file), so switching versions
+drops no request and never mixes two versions in one mission.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import threading
 import time
 import traceback
 from dataclasses import dataclass
+from pathlib import Path
 
 from sqlalchemy import and_, or_, select, update
 from sqlalchemy.exc import OperationalError
@@ -147,11 +153,9 @@ class Worker:
             mission = session.get(Mission, job.mission_id)
             request = MissionCreate.model_validate(mission.request)
             mission_id, created_at = mission.id, mission.created_at
-            model = crud.active_model(session)
+            model = crud.active_model(session)  # read once: the version this mission plans with
             model_id, weights, model_name = (model.id, model.path, model.name) if model else (None, None, None)
             mission.status = "running"
-        from pathlib import Path
-
         started = time.time()
         budget = max(0.1, request.time_budget_s - (started - created_at))  # time already spent queued counts
         outcome = plan_mission(

@@ -7,11 +7,17 @@ Import these into a test module with ``from conftest_service import ...``.
 
 from __future__ import annotations
 
+import atexit
+import json
 import os
+import shutil
+import tempfile
 import time
 import uuid
 import warnings
 from collections.abc import Iterator
+from functools import lru_cache
+from pathlib import Path
 
 import pytest
 
@@ -24,6 +30,18 @@ from app.main import create_app  # noqa: E402
 
 PG_SERVER = os.environ.get("UAVPLAN_TEST_PG", "postgresql://postgres@127.0.0.1:5432")
 ADMIN_TOKEN = "s3cret-admin"
+SMOKE_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "router_smoke.json"
+
+
+@lru_cache
+def smoke_train_config() -> Path:
+    """configs/router_smoke.json on one torch thread (the test machine is shared), as a file."""
+    raw = json.loads(SMOKE_CONFIG.read_text())
+    folder = tempfile.mkdtemp(prefix="uavplan-test-")
+    atexit.register(shutil.rmtree, folder, True)
+    path = Path(folder) / "router_smoke_1thread.json"
+    path.write_text(json.dumps({**raw, "num_threads": 1}))
+    return path
 
 
 def _pg_database() -> Iterator[str]:
@@ -52,6 +70,15 @@ def database_url(request, tmp_path_factory) -> Iterator[str]:
         yield from _pg_database()
 
 
+@pytest.fixture(params=["sqlite", "postgresql"])
+def fresh_database_url(request, tmp_path) -> Iterator[str]:
+    """A database of the test's own (no other app's worker polls it): a SQLite file, then PostgreSQL."""
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'own.db'}"
+    else:
+        yield from _pg_database()
+
+
 @pytest.fixture(scope="session")
 def pg_url() -> Iterator[str]:
     """A fresh PostgreSQL database of its own."""
@@ -69,6 +96,7 @@ def make_settings(database_url: str, tmp_path, **changes) -> Settings:
         "overhead_s": 0.3,
         "lease_s": 2.0,
         "poll_s": 0.05,
+        "train_config": smoke_train_config(),
     }
     return Settings(**{**values, **changes})
 

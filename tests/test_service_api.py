@@ -203,9 +203,9 @@ def test_bad_input_is_422_with_field_and_reason(client, defect):
     assert any(e["loc"] == loc and reason in e["msg"] for e in errors), errors
 
 
-def test_admin_routes_need_the_token(database_url, tmp_path):
+def test_admin_routes_need_the_token(fresh_database_url, tmp_path):
     """/admin answers 401 without a bearer token, 403 with a wrong one, 202 with the right one."""
-    settings = make_settings(database_url, tmp_path, embedded_worker=False)
+    settings = make_settings(fresh_database_url, tmp_path, embedded_worker=False)
     with TestClient(create_app(settings)) as admin_client:
         wait_ready(admin_client)
         assert admin_client.post("/admin/retrain", json={}).status_code == 401

@@ -26,6 +26,7 @@ def _public(mission, result, with_request: bool = False) -> MissionPublic:
         created_at=mission.created_at,
         finished_at=mission.finished_at,
         error=mission.error,
+        model_version_id=mission.model_version_id,
         summary=result.summary if result is not None else None,
         request=mission.request if with_request else None,
     )
