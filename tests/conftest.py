@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pytest
@@ -39,3 +40,19 @@ def chao_dir() -> Path:
     if not CHAO_DIR.is_dir():
         pytest.skip("shared/benchmarks/top_chao is not beside the checkout")
     return CHAO_DIR
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Neural tests run on one torch thread: small tensors run fastest so, above all on a busy machine.
+
+    Torch is never imported here: the fixture acts only once a test module has loaded it.
+    """
+    torch = sys.modules.get("torch")
+    if torch is None:
+        yield
+        return
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

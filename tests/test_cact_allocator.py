@@ -14,15 +14,6 @@ from models.neural.decode import Greedy, Sampling
 from models.problem import TOLERANCE, Instance
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Small tensors run fastest on one thread, above all on a busy machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.fixture(scope="module")
 def policy() -> AllocatorPolicy:
     """A randomly initialised allocator (seed 0)."""

@@ -20,15 +20,6 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 SMOKE = CONFIGS / "cact_smoke.json"
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Small tensors run fastest on one thread, above all on a busy machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.mark.parametrize("name", ["cact.json", "cact_smoke.json"])
 def test_config_files_map_one_to_one_onto_the_dataclass(name):
     """Each shipped config loads, keeps 128 / 3 layers / 8 heads and lambda 1.4 -> 1.0, and round-trips."""

@@ -19,15 +19,6 @@ from models.planners.base import Deadline, feasible_routes
 from models.problem import evaluate, violations
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Small tensors run fastest on one thread, above all on a busy machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.fixture(scope="module")
 def nets(tmp_path_factory):
     """Randomly initialised allocator and router (seed 0), in memory and as weights files."""

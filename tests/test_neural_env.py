@@ -15,15 +15,6 @@ from models.neural.router import decode_routes
 from models.problem import Instance, Plan, route_length, violations
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Small tensors run fastest on one thread, above all on a busy machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def _random_instance(rng: np.random.Generator, n: int, k: int) -> Instance:
     """Targets in a 50 x 20 box, start and end bases anywhere in it, tight to loose capacity and range."""
     box = np.array([50.0, 20.0])

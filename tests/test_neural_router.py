@@ -26,15 +26,6 @@ from models.planners.hierarchical import AllocateThenRoute
 from models.problem import Instance, Plan, violations
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Small tensors run fastest on one thread, above all on a busy machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.fixture(scope="module")
 def weights(tmp_path_factory) -> str:
     """A policy briefly trained (30 steps at lr 1e-3 on 8-20 targets, ~5 s): it visits targets, if not well."""

@@ -22,15 +22,6 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 SMOKE = CONFIGS / "router_smoke.json"
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Small tensors run fastest on one thread, above all on a busy machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.mark.parametrize("name", ["router.json", "router_smoke.json"])
 def test_config_files_map_one_to_one_onto_the_dataclass(name):
     """Each shipped config loads, keeps the paper's architecture (128 / 3 layers / 8 heads) and round-trips."""
