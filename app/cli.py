@@ -188,10 +188,19 @@ def _cmd_train(args) -> None:
 
 
 def _cmd_export(args) -> None:
-    from models.neural import export_weights
+    which = "latest" if args.latest else "best"
+    run = args.run or f"out/{args.model}_run"
+    if args.model == "router":
+        from models.neural import export_weights
 
-    manifest = export_weights(args.run, args.weights, "latest" if args.latest else "best")
-    print(f"wrote {args.weights} and {manifest}")
+        weights = args.weights or "weights/router.pt"
+        manifest = export_weights(run, weights, which)
+    else:
+        from models.neural.cact import export_cact
+
+        weights = args.weights or "weights/allocator.pt"
+        manifest = export_cact(run, weights, args.router_weights, which)
+    print(f"wrote {weights} and {manifest}")
 
 
 def _cmd_planners(args) -> None:
@@ -310,9 +319,10 @@ def _parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("export", help="write a training run's checkpoint as shipped weights + manifest")
-    p.add_argument("model", choices=("router",), help="which model to export")
-    p.add_argument("--run", default="out/router_run", help="run folder (default out/router_run)")
-    p.add_argument("--weights", default="weights/router.pt", help="weights file (default weights/router.pt)")
+    p.add_argument("model", choices=("router", "cact"), help="router, or cact (the allocator of a C-ACT run)")
+    p.add_argument("--run", help="run folder (default out/<model>_run)")
+    p.add_argument("--weights", help="weights file (default weights/router.pt or weights/allocator.pt)")
+    p.add_argument("--router-weights", help="cact only: also write the run's Phase III router here")
     p.add_argument("--latest", action="store_true", help="the latest checkpoint instead of the best one")
     p.set_defaults(func=_cmd_export)
 

@@ -78,3 +78,11 @@ def test_cli_trains_cact(tmp_path, capsys):
     """`uavplan train cact --config configs/cact_smoke.json --out RUN` exits 0 and reports step 4."""
     assert main(["train", "cact", "--config", str(SMOKE), "--out", str(tmp_path / "run")]) == 0
     assert f"{tmp_path / 'run'}: step 4" in capsys.readouterr().out
+    # ...and `uavplan export cact` ships its allocator and Phase III router with one manifest.
+    allocator, router = tmp_path / "allocator.pt", tmp_path / "router.pt"
+    run = str(tmp_path / "run")
+    argv = ["export", "cact", "--run", run, "--weights", str(allocator), "--router-weights", str(router), "--latest"]
+    assert main(argv) == 0
+    manifest = json.loads((tmp_path / "allocator.manifest.json").read_text())
+    assert manifest["steps"] == 4 and set(manifest["sha256"]) == {"allocator", "router"}
+    assert manifest["sha256"]["allocator"] == hashlib.sha256(allocator.read_bytes()).hexdigest()
