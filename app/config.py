@@ -29,7 +29,10 @@ class Settings(BaseSettings):
     )
     weights_dir: Path = Field(default=_ROOT / "weights", description="Shipped and retrained model weights.")
     admin_token: str = Field(default="", description="Bearer token of the /admin routes; empty disables them.")
-    device: Literal["auto", "cpu", "cuda"] = Field(default="auto", description="Torch device for learned planners.")
+    device: Literal["auto", "cpu", "cuda"] = Field(
+        default="auto",
+        description="Torch device of the learned planners (MCTS included) and of training; auto: CUDA when available.",
+    )
     max_targets: int = Field(default=1000, gt=0, description="Most targets one mission may have.")
     max_uavs: int = Field(default=50, gt=0, description="Most UAVs one mission may have.")
     max_time_budget_s: float = Field(default=120.0, gt=0, description="Largest time_budget_s accepted.")
@@ -50,6 +53,12 @@ class Settings(BaseSettings):
         default=_ROOT / "configs" / "router.json",
         description="Router training config a retraining starts from (the request sets steps and batch size); "
         "its fixed validation set decides whether the new version becomes active.",
+    )
+    cact_config: Path = Field(
+        default=_ROOT / "configs" / "cact.json",
+        description="C-ACT (allocator) training config a retraining with model 'c-act' starts from: the request "
+        "sets the steps (split between Phases II and III in the config's ratio) and the batch size, the router "
+        "starts from the active router version; its fixed validation missions decide activation.",
     )
 
 

@@ -22,11 +22,13 @@ from .schemas import MissionCreate
 from .tables import Job, Mission, ModelVersion, PlanResult, TrainingRun, new_id
 
 __all__ = [
+    "SHIPPED_FILES",
     "IdempotencyConflict",
     "Outcome",
     "TrainedVersion",
     "activate",
     "active_model",
+    "allocator_validation_set_key",
     "create_training_run",
     "file_sha256",
     "finish_training_run",
@@ -111,13 +113,20 @@ def list_model_versions(session: Session) -> list[ModelVersion]:
 
 
 def validation_set_key(config: dict) -> str:
-    """A short name of a router config's fixed validation set: its size, seed and data distribution.
+    """A short name of a training config's fixed validation set: its size, seed and data distribution.
 
-    ``config`` is the JSON form of a ``RouterTrainConfig`` (as in ``config.json`` of a run and in
-    a weights manifest). Two validation rewards are comparable only under the same key.
+    ``config`` is the JSON form of a ``RouterTrainConfig`` or a ``CactTrainConfig`` (as in
+    ``config.json`` of a run and in a weights manifest). Two validation rewards are comparable
+    only under the same key.
     """
     data = json.dumps(config["data"], sort_keys=True)
     return f"n{config['val_size']}-seed{config['val_seed']}-{hashlib.sha256(data.encode()).hexdigest()[:12]}"
+
+
+def allocator_validation_set_key(config: dict, router_sha256: str) -> str:
+    """The validation set of an allocator score: the C-ACT config's missions and the router (its
+    sha256) that routed them, for an allocator's score depends on the router it is measured with."""
+    return f"{validation_set_key(config)}/router-{router_sha256[:12]}"
 
 
 def file_sha256(path: Path) -> str:
@@ -129,37 +138,52 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def register_shipped_weights(session: Session, weights_dir: Path) -> ModelVersion | None:
-    """Register ``weights_dir/router.pt`` (with its manifest) as a router version, once per sha256.
+#: The shipped weights file of each kind of model version, in ``WEIGHTS_DIR``.
+SHIPPED_FILES = {"router": "router.pt", "allocator": "allocator.pt"}
 
-    The validation reward is the manifest's ``final_metrics.best_val_reward``, on the validation
-    set of the manifest's config. The file is copied to ``router-shipped-<sha12>.pt`` so that the
-    version keeps its weights when ``router.pt`` is replaced later (a replacement is a new version).
-    The version is active only if no other router version is. Returns the version, or None when
+
+def register_shipped_weights(session: Session, weights_dir: Path, kind: str = "router") -> ModelVersion | None:
+    """Register ``weights_dir/router.pt`` (or ``allocator.pt``) with its manifest as a version, once per sha256.
+
+    The manifest is the one the exporter writes beside the file (``router.manifest.json``,
+    ``allocator.manifest.json``); its ``sha256`` (for an allocator: ``sha256.allocator``) must be
+    the file's. The validation reward is the manifest's ``final_metrics.best_val_reward``, on the
+    validation set of the manifest's config (an allocator's also names the router it was measured
+    with, ``sha256.router``). The file is copied to ``<kind>-shipped-<sha12>.pt`` so that the version
+    keeps its weights when the shipped file is replaced later (a replacement is a new version). The
+    version is active only if no other version of its kind is. Returns the version, or None when
     there are no shipped weights or the manifest does not describe them.
     """
-    weights = weights_dir / "router.pt"
-    manifest_file = weights.with_name("router.manifest.json")
+    weights = weights_dir / SHIPPED_FILES[kind]
+    manifest_file = weights.with_name(weights.stem + ".manifest.json")
     if not (weights.is_file() and manifest_file.is_file()):
         return None
     digest = file_sha256(weights)
     manifest = json.loads(manifest_file.read_text())
-    if manifest.get("sha256") != digest:
+    shas = manifest.get("sha256")
+    if (shas.get(kind) if isinstance(shas, dict) else shas) != digest:
         log.warning("%s does not describe %s (sha256 differs); not registered", manifest_file, weights)
         return None
+    val_set = validation_set_key(manifest["config"])
+    if kind == "allocator" and isinstance(shas, dict) and shas.get("router"):
+        val_set = allocator_validation_set_key(manifest["config"], shas["router"])
     for _ in range(2):  # a second try after a concurrent start-up registered first
-        known = session.scalar(select(ModelVersion).where(ModelVersion.sha256 == digest).order_by(ModelVersion.id))
+        known = session.scalar(
+            select(ModelVersion)
+            .where(ModelVersion.kind == kind, ModelVersion.sha256 == digest)
+            .order_by(ModelVersion.id)
+        )
         if known is not None:
             return known
-        name = f"router-shipped-{digest[:12]}"
+        name = f"{kind}-shipped-{digest[:12]}"
         version = ModelVersion(
-            kind="router",
+            kind=kind,
             name=name,
             path=str(_keep_copy(weights, manifest_file, weights_dir / f"{name}.pt")),
             sha256=digest,
-            val_set=validation_set_key(manifest["config"]),
+            val_set=val_set,
             val_reward=manifest["final_metrics"]["best_val_reward"],
-            active=active_model(session) is None,
+            active=active_model(session, kind) is None,
         )
         session.add(version)
         try:
@@ -212,13 +236,15 @@ Outcome = Literal["activated", "kept", "lost", "stale"]
 
 @dataclass(frozen=True)
 class TrainedVersion:
-    """A trained router file to register, with its reward on the validation set ``val_set``."""
+    """A trained weights file to register (a ``router`` or an ``allocator``), with its reward on the
+    validation set ``val_set``."""
 
     name: str
     path: str
     sha256: str
     val_set: str
     val_reward: float
+    kind: str = "router"
 
 
 def finish_training_run(
@@ -234,7 +260,7 @@ def finish_training_run(
 ) -> Outcome:
     """Register a run's version and end its job, in one transaction; commits unless lost or stale.
 
-    The version becomes active iff there was no active version (``baseline_id`` None), the
+    The version becomes active iff there was no active version of its kind (``baseline_id`` None), the
     baseline's weights could not be scored (``baseline_reward`` None), or
     ``trained.val_reward >= baseline_reward``, both measured on the same validation set. All of
     it holds only while ``baseline_id`` is still the active version: otherwise nothing is written
@@ -247,16 +273,18 @@ def finish_training_run(
         session.rollback()
         return "lost"
     current = session.scalar(
-        select(ModelVersion.id).where(ModelVersion.kind == "router", ModelVersion.active.is_(True)).with_for_update()
+        select(ModelVersion.id)
+        .where(ModelVersion.kind == trained.kind, ModelVersion.active.is_(True))
+        .with_for_update()
     )
     if current != baseline_id:
         session.rollback()
         return "stale"
-    version = ModelVersion(kind="router", training_run_id=run_id, **asdict(trained))
+    version = ModelVersion(training_run_id=run_id, **asdict(trained))
     session.add(version)
     better = baseline_id is None or baseline_reward is None or trained.val_reward >= baseline_reward
     if better:
-        session.execute(update(ModelVersion).where(ModelVersion.kind == "router").values(active=False))
+        session.execute(update(ModelVersion).where(ModelVersion.kind == trained.kind).values(active=False))
     session.flush()
     version.active = better
     session.flush()

@@ -35,7 +35,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         upgrade(engine)
         app.state.sessions = make_session_factory(engine)
         with app.state.sessions() as session:
-            crud.register_shipped_weights(session, cfg.weights_dir)
+            for kind in crud.SHIPPED_FILES:
+                crud.register_shipped_weights(session, cfg.weights_dir, kind)
         stop = None
         if cfg.embedded_worker:
             from .worker import start_embedded

@@ -18,20 +18,47 @@ from models.problem import Instance, Plan, violations
 from .geo import RANGE_MARGIN, fit_ranges, geodesic_m, make_frame, route_lonlat
 from .schemas import MissionCreate
 
-__all__ = ["DEFAULT_PLANNER", "PlanOutcome", "choose_planner", "plan_mission", "planner_time_limit"]
+__all__ = [
+    "DEFAULT_PLANNER",
+    "LEARNED_ALLOCATION",
+    "PlanOutcome",
+    "VersionFile",
+    "choose_planner",
+    "plan_mission",
+    "planner_time_limit",
+]
 
 #: The best planner measured so far at every size of docs/benchmarks.md.
 DEFAULT_PLANNER = "pyvrp"
 #: The classical planner a learned one falls back to when no router weights exist.
 _FALLBACK_ROUTER = "ortools"
+#: The planners with the learned allocator (and the learned router), and the learned-router
+#: planner with k-means allocation each falls back to when no allocator version is active.
+LEARNED_ALLOCATION = {
+    "greedy+trans": "kmeans+trans",
+    "mcts+trans": "kmeans+trans",
+    "mcts+trans-greedy": "kmeans+trans-greedy",
+}
+
+
+@dataclass(frozen=True)
+class VersionFile:
+    """A model version a mission plans with: its id, its name and its own weights file."""
+
+    id: int
+    name: str
+    path: Path
 
 
 @dataclass(frozen=True)
 class PlanOutcome:
-    """What a worker stores: the summary (JSON), routes as target ids per UAV id, and the planner used."""
+    """What a worker stores: the summary (JSON), routes as target ids per UAV id, and the version that
+    planned it (``model_version_id``: the allocator's for the learned-allocation planners, the router's
+    for ``<allocation>+trans``, None when no learned model ran)."""
 
     summary: dict
     routes: dict[str, list[str]]
+    model_version_id: int | None = None
 
 
 def planner_time_limit(time_budget_s: float, overhead_s: float) -> float:
@@ -39,29 +66,57 @@ def planner_time_limit(time_budget_s: float, overhead_s: float) -> float:
     return max(time_budget_s - overhead_s, time_budget_s / 2)
 
 
-def choose_planner(requested: str | None, weights: Path | None) -> str:
-    """The planner that will run: the requested one, or :data:`DEFAULT_PLANNER`; a learned
-    planner without weights falls back to the same allocation with OR-Tools routing."""
+def choose_planner(requested: str | None, router: object | None, allocator: object | None = None) -> str:
+    """The planner that will run: the requested one, or :data:`DEFAULT_PLANNER`.
+
+    ``router`` and ``allocator`` are the weights at hand (None: none). A learned-allocation planner
+    (``mcts+trans``, ``greedy+trans``, ``mcts+trans-greedy``) without an allocator or a router falls
+    back to k-means allocation with the learned router (:data:`LEARNED_ALLOCATION`); a learned-router
+    planner without a router to the same allocation with OR-Tools routing.
+    """
     name = requested or DEFAULT_PLANNER
-    if "+trans" in name and weights is None:
+    if name in LEARNED_ALLOCATION:
+        if allocator is not None and router is not None:
+            return name
+        name = LEARNED_ALLOCATION[name]
+    if "+trans" in name and router is None:
         return name.split("+")[0] + "+" + _FALLBACK_ROUTER
     return name
 
 
-def _planner(name: str, weights: Path | None, device: str):
+def _planner(name: str, router: VersionFile | None, allocator: VersionFile | None, device: str):
     from models.planners import get_planner
 
     if "+trans" not in name:
         return get_planner(name)
-    from models.neural import TransformerRouter  # the worker's only torch import, and only here
+    if name in LEARNED_ALLOCATION:  # torch is imported here and below only
+        from models.neural.alloc_planners import GreedyAllocPlanner, MCTSPlanner
+
+        planner_cls = MCTSPlanner if name.startswith("mcts+") else GreedyAllocPlanner
+        return planner_cls(
+            name=name,
+            pomo=name.endswith("+trans"),
+            allocator_weights=allocator.path,
+            router_weights=router.path,
+            device=device,
+        )
+    from models.neural import TransformerRouter
     from models.planners.allocation import KMeansAllocator, RandomAllocator
     from models.planners.hierarchical import AllocateThenRoute
 
-    allocator, router = name.split("+")
-    alloc = KMeansAllocator() if allocator == "kmeans" else RandomAllocator()
+    allocation, routing = name.split("+")
+    alloc = KMeansAllocator() if allocation == "kmeans" else RandomAllocator()
     return AllocateThenRoute(
-        alloc, TransformerRouter(name=router, pomo=router == "trans", weights=weights, device=device)
+        alloc, TransformerRouter(name=routing, pomo=routing == "trans", weights=router.path, device=device)
     )
+
+
+def _versions_used(name: str, router: VersionFile | None, allocator: VersionFile | None) -> dict[str, VersionFile]:
+    """The model versions planner ``name`` plans with, by kind; the planning one (recorded on the
+    mission) first."""
+    if name in LEARNED_ALLOCATION:
+        return {"allocator": allocator, "router": router}
+    return {"router": router} if "+trans" in name else {}
 
 
 def plan_mission(
@@ -70,11 +125,15 @@ def plan_mission(
     time_budget_s: float,
     overhead_s: float,
     seed: int,
-    weights: Path | None = None,
-    model_version: str | None = None,
+    router: VersionFile | None = None,
+    allocator: VersionFile | None = None,
     device: str = "auto",
 ) -> PlanOutcome:
-    """Plan ``request``; every route fits its UAV's capacity and, measured geodesically, its range."""
+    """Plan ``request``; every route fits its UAV's capacity and, measured geodesically, its range.
+
+    ``router`` and ``allocator`` are the model versions at hand (their files exist); the learned
+    planners run on ``device`` (``auto``: CUDA when available).
+    """
     t0 = time.perf_counter()
     targets = np.array([[t.lon, t.lat] for t in request.targets], dtype=float).reshape(-1, 2)
     depot = np.array([request.depot.lon, request.depot.lat])
@@ -100,7 +159,8 @@ def plan_mission(
         alpha=request.alpha * unit_km,
         beta=request.beta,
     )
-    name = choose_planner(request.planner, weights)
+    name = choose_planner(request.planner, router, allocator)
+    used = _versions_used(name, router, allocator)
     limit = planner_time_limit(time_budget_s, overhead_s)
     t1 = time.perf_counter()
 
@@ -108,14 +168,14 @@ def plan_mission(
     if instance.num_targets == 0:
         plan = Plan.empty(instance, name)
     else:
-        plan = _planner(name, weights, device).solve(instance, limit, seed)
+        plan = _planner(name, router, allocator, device).solve(instance, limit, seed)
         if violations(instance, plan):
             plan = Plan.empty(instance, name)
     t2 = time.perf_counter()
 
     # 3. Back on the ground: every route within its range geodesically, whatever the projection did.
     routes = fit_ranges(plan.routes, targets, starts, ends, range_m, prize)
-    summary = _summary(request, routes, targets, starts, ends, range_m, name, model_version)
+    summary = _summary(request, routes, targets, starts, ends, range_m, name, used)
     t3 = time.perf_counter()
     summary["timings"] = {
         "projection_s": t1 - t0,
@@ -125,10 +185,13 @@ def plan_mission(
         "total_s": t3 - t0,
     }
     ids = [t.id for t in request.targets]
-    return PlanOutcome(summary, {u.id: [ids[i] for i in r] for u, r in zip(request.fleet, routes, strict=True)})
+    planned_by = next(iter(used.values())).id if used else None
+    return PlanOutcome(
+        summary, {u.id: [ids[i] for i in r] for u, r in zip(request.fleet, routes, strict=True)}, planned_by
+    )
 
 
-def _summary(request, routes, targets, starts, ends, range_m, planner, model_version) -> dict:
+def _summary(request, routes, targets, starts, ends, range_m, planner, used: dict[str, VersionFile]) -> dict:
     """Objective terms, per-UAV figures and the unserved targets with their reasons (JSON-ready)."""
     ids = [t.id for t in request.targets]
     uavs, served = [], set()
@@ -164,7 +227,8 @@ def _summary(request, routes, targets, starts, ends, range_m, planner, model_ver
         "unserved": [{"target_id": ids[i], "reason": reasons[i]} for i in range(len(ids)) if i not in served],
         "planner": planner,
         "requested_planner": request.planner,
-        "model_version": model_version if "+trans" in planner else None,
+        "model_version": next(iter(used.values())).name if used else None,
+        "model_versions": {kind: {"id": v.id, "name": v.name} for kind, v in used.items()},
     }
 
 

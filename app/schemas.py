@@ -17,6 +17,7 @@ __all__ = [
     "MissionSummary",
     "MissionsPublic",
     "ModelVersionPublic",
+    "ModelVersionRef",
     "ModelVersionsPublic",
     "RetrainCreate",
     "Target",
@@ -116,6 +117,11 @@ class UnservedTarget(BaseModel):
     reason: Literal["too_heavy", "out_of_reach", "not_chosen"]
 
 
+class ModelVersionRef(BaseModel):
+    id: int
+    name: str
+
+
 class MissionSummary(BaseModel):
     objective: float = Field(description="prize - alpha * distance_km - beta * balance.")
     prize: float
@@ -125,9 +131,15 @@ class MissionSummary(BaseModel):
     num_targets: int
     uavs: list[UAVSummary]
     unserved: list[UnservedTarget]
-    planner: str
+    planner: str = Field(description="The planner that ran (a learned one without its weights falls back).")
     requested_planner: str | None
-    model_version: str | None
+    model_version: str | None = Field(
+        description="Name of the version recorded as model_version_id: the allocator's for greedy+trans and "
+        "mcts+trans[-greedy], the router's for <allocation>+trans, null for classical planners."
+    )
+    model_versions: dict[str, ModelVersionRef] = Field(
+        default_factory=dict, description="Every version the planner used, by kind (allocator, router)."
+    )
     timings: dict[str, float]
 
 
@@ -138,7 +150,10 @@ class MissionPublic(BaseModel):
     finished_at: float | None = None
     error: str | None = None
     model_version_id: int | None = Field(
-        default=None, description="The learned-model version that planned it (the active one at job start)."
+        default=None,
+        description="The learned-model version that planned it (the active one at job start): the allocator "
+        "version for greedy+trans and mcts+trans[-greedy] (summary.model_versions names the router too), the "
+        "router version for <allocation>+trans.",
     )
     summary: MissionSummary | None = None
     request: MissionCreate | None = None
@@ -155,7 +170,9 @@ class ModelVersionPublic(BaseModel):
     name: str
     sha256: str | None = Field(description="sha256 of the weights file.")
     val_set: str | None = Field(description="The fixed validation set val_reward was measured on.")
-    val_reward: float | None = Field(description="Mean greedy reward on val_set (normalised objective).")
+    val_reward: float | None = Field(
+        description="Mean greedy reward on val_set (normalised objective; an allocator's routed by val_set's router)."
+    )
     active: bool
     created_at: float
     training_run_id: int | None = Field(description="The training run that made it; null for shipped weights.")
@@ -167,12 +184,22 @@ class ModelVersionsPublic(BaseModel):
 
 
 class RetrainCreate(BaseModel):
-    """The body of POST /admin/retrain."""
+    """The body of POST /admin/retrain: the router (POMO) or the allocator (C-ACT, Phases II and III)."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"model": "router", "steps": 20}]})
-    model: Literal["router", "c-act"] = "router"
-    steps: int = Field(default=20, gt=0, description="Training steps (at most the configured limit).")
-    batch_size: int = Field(default=8, gt=0, le=256)
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"examples": [{"model": "router", "steps": 20}, {"model": "c-act", "steps": 20}]},
+    )
+    model: Literal["router", "c-act"] = Field(
+        default="router", description="router: TRAIN_CONFIG; c-act: the allocator, CACT_CONFIG, from the active router."
+    )
+    steps: int = Field(
+        default=20,
+        gt=0,
+        description="Training steps (at most the configured limit); c-act: Phases II + III, split in the config's "
+        "ratio.",
+    )
+    batch_size: int = Field(default=8, gt=0, le=256, description="Sub-problems (router) or missions (c-act) per step.")
 
 
 class TrainingRunPublic(BaseModel):
@@ -183,7 +210,7 @@ class TrainingRunPublic(BaseModel):
     error: str | None
     model_version_id: int | None = Field(description="The version the run registered (once done).")
     val_set: str | None = Field(description="The fixed validation set both scores below were measured on.")
-    val_reward: float | None = Field(description="The new version's mean greedy reward on val_set.")
+    val_reward: float | None = Field(description="The new version's reward on val_set (the validation routine).")
     baseline_model_version_id: int | None = Field(description="The version that was active when the run ended.")
     baseline_val_reward: float | None = Field(description="Its reward on the same val_set (null: none to beat).")
     activated: bool | None = Field(description="Whether the new version became active (val_reward >= baseline).")

@@ -7,10 +7,11 @@ SQLite (no SKIP LOCKED there). Each claim gets a fresh token; heartbeats and the
 conditional on it, so a worker that lost its lease cannot overwrite its successor. A worker that
 dies stops heartbeating, its lease runs out and another worker takes the job up again.
 
-A planning job reads the active model version once, when it starts, and plans with that
-version's weights file to the end; a version activated meanwhile is used from the next job on
-(each version has its own file, and loaded policies are cached per file), so switching versions
-drops no request and never mixes two versions in one mission.
+A planning job reads the active model versions (router and allocator) once, when it starts, and
+plans with those versions' weights files to the end; a version activated meanwhile is used from
+the next job on (each version has its own file, and loaded policies are cached per file), so
+switching versions drops no request and never mixes two versions of a kind in one mission. The
+learned planners, MCTS included, run on ``DEVICE`` (``auto``: CUDA when the machine has a GPU).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from . import crud
 from .config import Settings
-from .planning import plan_mission
+from .planning import VersionFile, plan_mission
 from .schemas import MissionCreate
 from .tables import Job, Mission, PlanResult, TrainingRun, new_id
 
@@ -153,8 +154,8 @@ class Worker:
             mission = session.get(Mission, job.mission_id)
             request = MissionCreate.model_validate(mission.request)
             mission_id, created_at = mission.id, mission.created_at
-            model = crud.active_model(session)  # read once: the version this mission plans with
-            model_id, weights, model_name = (model.id, model.path, model.name) if model else (None, None, None)
+            # read once: the versions this mission plans with, whatever is activated meanwhile
+            router, allocator = (_version_file(crud.active_model(session, kind)) for kind in ("router", "allocator"))
             mission.status = "running"
         started = time.time()
         budget = max(0.1, request.time_budget_s - (started - created_at))  # time already spent queued counts
@@ -163,12 +164,11 @@ class Worker:
             time_budget_s=min(budget, request.time_budget_s),
             overhead_s=self.settings.overhead_s,
             seed=self.settings.seed,
-            weights=Path(weights) if weights and Path(weights).exists() else None,
-            model_version=model_name,
+            router=router,
+            allocator=allocator,
             device=self.settings.device,
         )
         outcome.summary["timings"]["queued_s"] = started - created_at
-        uses_model = outcome.summary["model_version"] is not None
         with self.sessions() as session, session.begin():
             if not self._finish_job(session, claim, "done"):
                 return
@@ -176,7 +176,7 @@ class Worker:
             session.execute(
                 update(Mission)
                 .where(Mission.id == mission_id)
-                .values(status="done", finished_at=time.time(), model_version_id=model_id if uses_model else None)
+                .values(status="done", finished_at=time.time(), model_version_id=outcome.model_version_id)
             )
 
     def _finish_job(self, session: Session, claim: Claim, status: str) -> bool:
@@ -204,6 +204,13 @@ class Worker:
                     .where(TrainingRun.id == job.training_run_id)
                     .values(status="failed", error=error, finished_at=time.time())
                 )
+
+
+def _version_file(version) -> VersionFile | None:
+    """The version with its weights file, or None when there is none (or its file is not on this worker)."""
+    if version is None or not Path(version.path).exists():
+        return None
+    return VersionFile(version.id, version.name, Path(version.path))
 
 
 _WARM = threading.Lock()

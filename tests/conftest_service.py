@@ -31,17 +31,28 @@ from app.main import create_app  # noqa: E402
 PG_SERVER = os.environ.get("UAVPLAN_TEST_PG", "postgresql://postgres@127.0.0.1:5432")
 ADMIN_TOKEN = "s3cret-admin"
 SMOKE_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "router_smoke.json"
+CACT_SMOKE_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "cact_smoke.json"
+
+
+def _one_thread_copy(config: Path) -> Path:
+    raw = json.loads(config.read_text())
+    folder = tempfile.mkdtemp(prefix="uavplan-test-")
+    atexit.register(shutil.rmtree, folder, True)
+    path = Path(folder) / f"{config.stem}_1thread.json"
+    path.write_text(json.dumps({**raw, "num_threads": 1}))
+    return path
 
 
 @lru_cache
 def smoke_train_config() -> Path:
     """configs/router_smoke.json on one torch thread (the test machine is shared), as a file."""
-    raw = json.loads(SMOKE_CONFIG.read_text())
-    folder = tempfile.mkdtemp(prefix="uavplan-test-")
-    atexit.register(shutil.rmtree, folder, True)
-    path = Path(folder) / "router_smoke_1thread.json"
-    path.write_text(json.dumps({**raw, "num_threads": 1}))
-    return path
+    return _one_thread_copy(SMOKE_CONFIG)
+
+
+@lru_cache
+def smoke_cact_config() -> Path:
+    """configs/cact_smoke.json on one torch thread, as a file."""
+    return _one_thread_copy(CACT_SMOKE_CONFIG)
 
 
 def _pg_database() -> Iterator[str]:
@@ -97,6 +108,7 @@ def make_settings(database_url: str, tmp_path, **changes) -> Settings:
         "lease_s": 2.0,
         "poll_s": 0.05,
         "train_config": smoke_train_config(),
+        "cact_config": smoke_cact_config(),
     }
     return Settings(**{**values, **changes})
 

@@ -15,18 +15,8 @@ router = APIRouter(prefix="/admin", tags=["admin"], dependencies=[AdminDep])
 
 @router.post("/retrain", status_code=status.HTTP_202_ACCEPTED, response_model=TrainingRunPublic)
 def retrain(body: RetrainCreate, session: SessionDep, settings: SettingsDep, response: Response) -> TrainingRunPublic:
-    """Queue a training run; a worker trains, validates and registers a new model version."""
-    if body.model != "router":
-        raise RequestValidationError(
-            [
-                {
-                    "type": "value_error",
-                    "loc": ("body", "model"),
-                    "msg": f"training '{body.model}' is not available yet",
-                    "input": body.model,
-                }
-            ]
-        )
+    """Queue a training run of the router or (``model: "c-act"``) of the allocator; a worker trains,
+    validates and registers a new model version, active only if it validates at least as well."""
     if body.steps > settings.max_train_steps:
         raise RequestValidationError(
             [
