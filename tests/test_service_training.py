@@ -103,6 +103,18 @@ def models(settings) -> list[dict]:
         return client.get("/models").json()["data"]
 
 
+def plan(client, body: dict, timeout: float = 60.0) -> dict:
+    """POST /plan, and the mission once it ended: on a busy machine a plan may outlast the POST's
+    wait (202); these tests are about which versions plan, not about the budget."""
+    mission = client.post("/plan", json=body).json()
+    deadline = time.monotonic() + timeout
+    while mission["status"] in ("queued", "running"):
+        assert time.monotonic() < deadline, mission
+        time.sleep(0.05)
+        mission = client.get(f"/missions/{mission['id']}").json()
+    return mission
+
+
 def wait_run(client, run_id: int, timeout: float = 60.0) -> dict:
     deadline = time.monotonic() + timeout
     while (run := client.get(f"/admin/training-runs/{run_id}", headers=AUTH).json())["status"] not in (
@@ -173,7 +185,7 @@ def test_retrain_registers_a_version_and_activates_it_only_if_it_validates_as_we
         [version] = client.get("/models").json()["data"]
         assert (version["id"], version["active"]) == (first["model_version_id"], True)
         assert (version["val_reward"], version["val_set"]) == (first["val_reward"], first["val_set"])
-        mission = client.post("/plan", json=zurich_eight()).json()
+        mission = plan(client, zurich_eight())
         assert mission["summary"]["planner"] == "kmeans+trans"
         assert (mission["model_version_id"], mission["summary"]["model_version"]) == (version["id"], version["name"])
 
@@ -189,7 +201,7 @@ def test_retrain_registers_a_version_and_activates_it_only_if_it_validates_as_we
             (version["id"], True),
             (second["model_version_id"], False),
         ]
-        assert client.post("/plan", json=zurich_eight()).json()["model_version_id"] == version["id"]
+        assert plan(client, zurich_eight())["model_version_id"] == version["id"]
 
 
 def test_a_mission_in_flight_keeps_its_version_and_the_next_uses_the_new_one(
@@ -217,8 +229,8 @@ def test_a_mission_in_flight_keeps_its_version_and_the_next_uses_the_new_one(
             return real_plan(request, **options)
 
         monkeypatch.setattr(worker_module, "plan_mission", plan_mission)
-        before = client.post("/plan", json=zurich_eight()).json()
-        after = client.post("/plan", json=zurich_eight()).json()
+        before = plan(client, zurich_eight())
+        after = plan(client, zurich_eight())
         active = [v["name"] for v in client.get("/models").json()["data"] if v["active"]]
     assert (before["model_version_id"], before["summary"]["model_version"]) == (shipped["id"], shipped["name"])
     assert (after["model_version_id"], after["summary"]["model_version"]) == (newer.id, "router-newer")
@@ -310,7 +322,7 @@ def test_cact_retrain_registers_an_allocator_version_that_plans_mcts_missions(
         assert (allocator["id"], allocator["name"]) == (first["model_version_id"], f"allocator-run{first['id']}")
         assert (allocator["val_reward"], allocator["val_set"]) == (first["val_reward"], first["val_set"])
 
-        mission = client.post("/plan", json=zurich_eight("mcts+trans")).json()
+        mission = plan(client, zurich_eight("mcts+trans"))
         assert_feasible(mission)
         summary = mission["summary"]
         assert (summary["planner"], mission["model_version_id"]) == ("mcts+trans", allocator["id"])
@@ -328,7 +340,7 @@ def test_cact_retrain_registers_an_allocator_version_that_plans_mcts_missions(
         assert second["baseline_val_reward"] == pytest.approx(first["val_reward"], rel=1e-6)  # re-scored, same set
         active = [v["id"] for v in client.get("/models").json()["data"] if v["active"]]
         assert active == [router["id"], allocator["id"]]
-        assert client.post("/plan", json=zurich_eight("mcts+trans")).json()["model_version_id"] == allocator["id"]
+        assert plan(client, zurich_eight("mcts+trans"))["model_version_id"] == allocator["id"]
 
 
 def test_mcts_without_an_allocator_falls_back_to_kmeans(fresh_database_url, tmp_path, trained_weights):
@@ -339,7 +351,7 @@ def test_mcts_without_an_allocator_falls_back_to_kmeans(fresh_database_url, tmp_
     app = create_app(make_settings(fresh_database_url, tmp_path))
     with TestClient(app) as client:
         wait_ready(client)
-        bare = client.post("/plan", json=zurich_eight("mcts+trans", time_budget_s=1)).json()
+        bare = plan(client, zurich_eight("mcts+trans", time_budget_s=1))
         assert_feasible(bare)
         assert (bare["summary"]["planner"], bare["summary"]["requested_planner"]) == ("kmeans+ortools", "mcts+trans")
         assert (bare["model_version_id"], bare["summary"]["model_versions"]) == (None, {})
@@ -348,7 +360,7 @@ def test_mcts_without_an_allocator_falls_back_to_kmeans(fresh_database_url, tmp_
             session.add(router)
             session.commit()
             crud.activate(session, router.id)
-        routed = client.post("/plan", json=zurich_eight("mcts+trans", time_budget_s=1)).json()
+        routed = plan(client, zurich_eight("mcts+trans", time_budget_s=1))
     assert_feasible(routed)
     assert (routed["summary"]["planner"], routed["model_version_id"]) == ("kmeans+trans", router.id)
     assert routed["summary"]["model_versions"] == {"router": {"id": router.id, "name": "router-only"}}
