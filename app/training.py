@@ -145,21 +145,26 @@ def _train_router(worker, claim) -> None:
     for _ in range(_REGISTER_ATTEMPTS):
         baseline_id, baseline_path = _active(worker, "router")
         baseline_reward = _score_or_none(score_weights, baseline_path, config) if baseline_path else None
-        with worker.sessions() as session:
-            outcome = crud.finish_training_run(
-                session,
-                job_id=claim.job_id,
-                token=claim.token,
-                run_id=run_id,
-                trained=trained,
-                baseline_id=baseline_id,
-                baseline_reward=baseline_reward,
-                progress=progress,
-            )
-        log.info("training run %s: %s (%.4f vs %s)", run_id, outcome, trained.val_reward, baseline_reward)
-        if outcome != "stale":
+        if _finish(worker, claim, run_id, trained, baseline_id, baseline_reward, progress) != "stale":
             return
     raise RuntimeError("the active router version kept changing; the run's version was not registered")
+
+
+def _finish(worker, claim, run_id, trained, baseline_id, baseline_reward, progress) -> str:
+    """Register the run's version (active if it scores at least ``baseline_reward``) in one transaction."""
+    with worker.sessions() as session:
+        outcome = crud.finish_training_run(
+            session,
+            job_id=claim.job_id,
+            token=claim.token,
+            run_id=run_id,
+            trained=trained,
+            baseline_id=baseline_id,
+            baseline_reward=baseline_reward,
+            progress=progress,
+        )
+    log.info("training run %s: %s (%.4f vs %s)", run_id, outcome, trained.val_reward, baseline_reward)
+    return outcome
 
 
 def _train_allocator(worker, claim) -> None:
@@ -221,19 +226,7 @@ def _train_allocator(worker, claim) -> None:
             val_reward=scores[router_sha],
             kind="allocator",
         )
-        with worker.sessions() as session:
-            outcome = crud.finish_training_run(
-                session,
-                job_id=claim.job_id,
-                token=claim.token,
-                run_id=run_id,
-                trained=trained,
-                baseline_id=baseline_id,
-                baseline_reward=baseline_reward,
-                progress=progress,
-            )
-        log.info("training run %s: %s (%.4f vs %s)", run_id, outcome, trained.val_reward, baseline_reward)
-        if outcome != "stale":
+        if _finish(worker, claim, run_id, trained, baseline_id, baseline_reward, progress) != "stale":
             return
     raise RuntimeError("the active allocator version kept changing; the run's version was not registered")
 
