@@ -31,6 +31,7 @@ import torch
 from torch import nn
 
 from .alloc_env import AllocBatch, AllocEnv, AllocState, Observation
+from .checkpoint import load_policy_file, save_policy
 from .config import PolicyConfig
 from .decode import DecodeStrategy
 from .policy import EncoderLayer
@@ -173,21 +174,12 @@ def allocation_rollout(
 
 def save_allocator_weights(policy: AllocatorPolicy, path: str | Path) -> Path:
     """Write the allocator's architecture and parameters to ``path`` (``torch.load(weights_only=True)``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
-    torch.save({"format": ALLOCATOR_FORMAT, "policy": policy.config_dict(), "state_dict": state}, path)
-    return path
+    return save_policy(policy, path, ALLOCATOR_FORMAT)
 
 
 def load_allocator_weights(path: str | Path, device: torch.device | str = "cpu") -> AllocatorPolicy:
     """An :class:`AllocatorPolicy` in eval mode from a file of :func:`save_allocator_weights`."""
-    raw = torch.load(Path(path), map_location="cpu", weights_only=True)
-    if not isinstance(raw, dict) or raw.get("format") != ALLOCATOR_FORMAT:
-        raise ValueError(f"{path} is not an allocator weights file ({ALLOCATOR_FORMAT}).")
-    policy = AllocatorPolicy(PolicyConfig(**raw["policy"]))
-    policy.load_state_dict(raw["state_dict"])
-    return policy.to(device).eval()
+    return load_policy_file(path, AllocatorPolicy, ALLOCATOR_FORMAT, "an allocator", device)
 
 
 @lru_cache(maxsize=4)

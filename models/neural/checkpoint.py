@@ -80,23 +80,33 @@ def load_checkpoint(path: Path) -> Checkpoint:
     return Checkpoint(**torch.load(path, map_location="cpu", weights_only=True))
 
 
-def save_weights(policy: RoutingPolicy, path: str | Path) -> Path:
-    """Write the policy's architecture and parameters (no optimiser) to ``path``."""
+def save_policy(policy, path: str | Path, fmt: str) -> Path:
+    """Write a policy's architecture (``config_dict()``) and parameters, tagged ``fmt``, to ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
-    torch.save({"format": WEIGHTS_FORMAT, "policy": policy.config_dict(), "state_dict": state}, path)
+    torch.save({"format": fmt, "policy": policy.config_dict(), "state_dict": state}, path)
     return path
+
+
+def load_policy_file(path: str | Path, policy_cls, fmt: str, what: str, device: torch.device | str = "cpu"):
+    """A ``policy_cls`` in eval mode from a file of :func:`save_policy` tagged ``fmt``."""
+    raw = torch.load(Path(path), map_location="cpu", weights_only=True)
+    if not isinstance(raw, dict) or raw.get("format") != fmt:
+        raise ValueError(f"{path} is not {what} weights file ({fmt}).")
+    policy = policy_cls(PolicyConfig(**raw["policy"]))
+    policy.load_state_dict(raw["state_dict"])
+    return policy.to(device).eval()
+
+
+def save_weights(policy: RoutingPolicy, path: str | Path) -> Path:
+    """Write the router's architecture and parameters (no optimiser) to ``path``."""
+    return save_policy(policy, path, WEIGHTS_FORMAT)
 
 
 def load_weights(path: str | Path, device: torch.device | str = "cpu") -> RoutingPolicy:
     """A :class:`RoutingPolicy` in eval mode from a file of :func:`save_weights`."""
-    raw = torch.load(Path(path), map_location="cpu", weights_only=True)
-    if not isinstance(raw, dict) or raw.get("format") != WEIGHTS_FORMAT:
-        raise ValueError(f"{path} is not a router weights file ({WEIGHTS_FORMAT}).")
-    policy = RoutingPolicy(PolicyConfig(**raw["policy"]))
-    policy.load_state_dict(raw["state_dict"])
-    return policy.to(device).eval()
+    return load_policy_file(path, RoutingPolicy, WEIGHTS_FORMAT, "a router", device)
 
 
 def manifest_path(weights: str | Path) -> Path:
