@@ -28,10 +28,10 @@ def _allocate(policy, instances, strategy, virtual_agent=True):
     return AllocEnv(batch).labels(result.state.actions)
 
 
-def test_targets_are_decided_by_decreasing_prize_per_demand():
-    """Ratios 1, 4 and inf (zero demand) give the order T2, T1, T0; equal ratios keep index order."""
-    inst = Instance([0, 0], [[1, 0], [2, 0], [3, 0], [4, 0]], [1, 2, 3, 2], [1, 0.5, 0, 0.5], [1], [10])
-    assert target_order(inst).tolist() == [2, 1, 3, 0]
+def test_targets_are_decided_in_sweep_order_around_the_start_base():
+    """Angles -90, 0 (twice: the nearer first), 90 and 180 degrees around the base at the origin."""
+    inst = Instance([0, 0], [[-1, 0], [2, 0], [0, 1], [1, 0], [0, -1]], [1] * 5, [0.1] * 5, [1], [10])
+    assert target_order(inst).tolist() == [4, 3, 1, 2, 0]
 
 
 def test_a_target_no_uav_can_carry_goes_to_the_virtual_agent(policy):
@@ -44,20 +44,24 @@ def test_a_target_no_uav_can_carry_goes_to_the_virtual_agent(policy):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_sampled_allocations_respect_every_uav_capacity_and_range(policy, seed):
-    """Property: each UAV's load fits Q_k and its greedy path start -> targets (in order) -> end fits L_k."""
+    """Property: each UAV's load fits Q_k, and its estimated tour visits exactly its targets within L_k."""
     rng = np.random.default_rng(seed)
     config = GeneratorConfig(num_targets=int(rng.integers(20, 60)), num_uavs=int(rng.integers(2, 7)),
                              capacity=(0.3, 0.8), range=(1.0, 2.0))  # fmt: skip
     instances = [generate(config, rng) for _ in range(3)]
-    all_labels = _allocate(policy, instances, Sampling(torch.Generator().manual_seed(seed)))
-    for inst, labels in zip(instances, all_labels, strict=True):
+    batch = build_alloc_batch(instances)
+    env = AllocEnv(batch)
+    with torch.no_grad():
+        result = allocation_rollout(policy, batch, Sampling(torch.Generator().manual_seed(seed)))
+    for inst, labels, tours in zip(instances, env.labels(result.state.actions), env.tours(result.state), strict=True):
         assert labels.shape == (inst.num_targets,) and set(labels.tolist()) <= set(range(-1, inst.num_uavs))
-        order = target_order(inst)
         for k in range(inst.num_uavs):
-            mine = [i for i in order if labels[i] == k]  # in assignment order
+            mine = np.flatnonzero(labels == k)
+            assert sorted(tours[k].tolist()) == mine.tolist()
             assert inst.demand[mine].sum() <= inst.capacity[k] + TOLERANCE
-            path = [inst.start_node(k), *mine, inst.end_node(k)]
-            assert inst.dist[path[:-1], path[1:]].sum() <= inst.range[k] + TOLERANCE
+            if mine.size:
+                path = [inst.start_node(k), *tours[k], inst.end_node(k)]
+                assert inst.dist[path[:-1], path[1:]].sum() <= inst.range[k] + TOLERANCE
         assert (labels >= 0).any()  # the sampling does use the fleet
 
 

@@ -22,11 +22,27 @@ multiplied by lambda before it enters the mask and the features.
 
 Target order
 ------------
-Targets are decided by decreasing prize/demand ratio ``p_i / q_i`` (zero
-demand first; ties by index): the knapsack greedy order, so that the targets
-worth most per unit of payload get the first pick of the fleet's capacity and
-the virtual agent absorbs the tail when capacity runs out. The order depends
-only on the instance, so it is the same at training, greedy and MCTS time.
+Targets are decided in sweep order: by the polar angle of the target around
+the fleet's mean start base (from -pi, counter-clockwise; ties by distance,
+then index). Consecutive decisions are spatial neighbours, so the estimated
+tours grow sector by sector like the petals of the sweep heuristic (Gillett
+and Miller, 1974). With the cheapest-insertion policy of the benchmark
+script in docs/benchmarks.md this order gave 75.3 / 105.3 / 99.2 against
+64.6 / 97.9 / 91.6 for decreasing prize/demand at N = 80 / 200 / 300. The
+order depends only on the instance, so it is the same at training, greedy
+and MCTS time.
+
+Range estimate
+--------------
+Each UAV keeps an estimated tour start -> assigned targets -> end, built by
+cheapest insertion; ``Delta L_k`` is its range minus that tour's length. The
+mask of Eq. (21) admits target i when its cheapest insertion fits
+``Delta L_k``. For the first target this is exactly the paper's
+``c(start_k, i) + c(i, end_k) <= L_k``; later the paper appends i to the path
+in assignment order, which overestimates the tour so much (the targets of
+one UAV are not visited in the order they are decided) that most targets
+went to the virtual agent. Both estimates are lengths of real tours, so every
+UAV's assignment always has a feasible route (the estimated tour itself).
 
 Tensor layout of an :class:`AllocBatch` with ``n = 2 K_max + N_max`` nodes:
 nodes 0..K_max-1 are the start bases, K_max..2K_max-1 the end bases, then the
@@ -52,10 +68,10 @@ VIRTUAL = 0
 
 
 def target_order(instance: Instance) -> np.ndarray:
-    """Targets by decreasing prize/demand ratio (zero demand first, ties by index); # [N]."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(instance.demand > 0, instance.prize / instance.demand, np.inf)
-    return np.lexsort((np.arange(instance.num_targets), -ratio))
+    """Targets in sweep order around the mean start base (ties: nearer first, then index); # [N]."""
+    offset = instance.xy - instance.start.mean(0)
+    angle = np.arctan2(offset[:, 1], offset[:, 0])
+    return np.lexsort((np.arange(instance.num_targets), np.hypot(offset[:, 0], offset[:, 1]), angle))
 
 
 @dataclass(frozen=True)
@@ -138,13 +154,15 @@ def build_alloc_batch(instances: Sequence[Instance], lam: float = 1.0) -> AllocB
 
 @dataclass(frozen=True)
 class AllocState:
-    """The fleet state s_t of every row: where each UAV's greedy path ends and what it has left."""
+    """The fleet state s_t of every row: each UAV's estimated tour and what it has left."""
 
     step: torch.Tensor  # [batch] long, targets decided so far (t)
     position: torch.Tensor  # [batch, K_max] long, node of UAV k's last assigned target (or its start base)
     load_left: torch.Tensor  # [batch, K_max] Delta Q_k = lambda Q'_k - assigned demand
-    range_left: torch.Tensor  # [batch, K_max] Delta L_k = lambda L'_k - length of start -> assigned targets
+    range_left: torch.Tensor  # [batch, K_max] Delta L_k = lambda L'_k - length of UAV k's estimated tour
     actions: torch.Tensor  # [batch, N_max] long, action taken at each step (0 where not decided)
+    tour: torch.Tensor  # [batch, K_max, N_max + 2] long, nodes of the estimated tour start -> ... -> end
+    tour_size: torch.Tensor  # [batch, K_max] long, nodes in ``tour`` (2: start and end only)
 
     def rows(self, index: torch.Tensor | slice) -> AllocState:
         """The states of some rows."""
@@ -162,7 +180,8 @@ class Observation:
 
     node: torch.Tensor  # [batch] long, node index of target i_t
     demand: torch.Tensor  # [batch] q'_{i_t}
-    to_target: torch.Tensor  # [batch, K_max] c(current_k, i_t)
+    detour: torch.Tensor  # [batch, K_max] cheapest insertion cost of i_t into UAV k's tour
+    slot: torch.Tensor  # [batch, K_max] long, tour position after which i_t would be inserted
     mask: torch.Tensor  # [batch, K_max + 1] bool, column 0 the virtual agent
     live: torch.Tensor  # [batch] bool, the row still has a target to decide
 
@@ -190,13 +209,19 @@ class AllocEnv:
     def reset(self) -> AllocState:
         """Every UAV at its start base with its (lambda-scaled) capacity and range; no target decided."""
         b = self.batch
-        k = b.max_uavs
+        k, dev = b.max_uavs, b.xy.device
+        tour = torch.zeros(b.size, k, b.max_steps + 2, dtype=torch.long, device=dev)
+        tour[:, :, 0] = torch.arange(k, device=dev)
+        tour[:, :, 1] = k + torch.arange(k, device=dev)
+        direct = torch.linalg.vector_norm(b.xy[:, :k] - self.ends, dim=-1)  # [batch, K_max] c(start_k, end_k)
         return AllocState(
-            step=torch.zeros(b.size, dtype=torch.long, device=b.xy.device),
-            position=torch.arange(k, device=b.xy.device).expand(b.size, k).clone(),
+            step=torch.zeros(b.size, dtype=torch.long, device=dev),
+            position=torch.arange(k, device=dev).expand(b.size, k).clone(),
             load_left=b.capacity.clone(),
-            range_left=b.range.clone(),
-            actions=torch.zeros(b.size, b.max_steps, dtype=torch.long, device=b.xy.device),
+            range_left=b.range - direct,
+            actions=torch.zeros(b.size, b.max_steps, dtype=torch.long, device=dev),
+            tour=tour,
+            tour_size=torch.full((b.size, k), 2, dtype=torch.long, device=dev),
         )
 
     def done(self, state: AllocState) -> torch.Tensor:
@@ -206,27 +231,42 @@ class AllocEnv:
     def observe(self, state: AllocState) -> Observation:
         """Target i_t and the mask of Eq. (21)-(22).
 
-        UAV k may take i_t when ``Delta Q_k >= q_{i_t}`` and
-        ``Delta L_k >= c(current_k, i_t) + c(i_t, end_k)`` (the paper's c~ with
-        UAV k's own end base), so the greedy path start -> assigned targets
-        -> end always fits the range. Finished rows allow only the virtual agent.
+        UAV k may take i_t when ``Delta Q_k >= q_{i_t}`` and its estimated
+        tour with i_t inserted at the cheapest place still fits the range,
+        ``Delta L_k >= min_p c(u_p, i_t) + c(i_t, u_{p+1}) - c(u_p, u_{p+1})``
+        over the tour's legs (u_p, u_{p+1}). While the tour is start -> end
+        this is the paper's ``c(current_k, i_t) + c(i_t, end_k) <= lambda L_k``
+        (Eq. (21)); afterwards it is the same test on a tighter estimate than
+        the path in assignment order (see the module docstring). Finished rows
+        allow only the virtual agent.
         """
         b = self.batch
         live = ~self.done(state)  # [batch]
         t = state.step.clamp(max=max(b.max_steps - 1, 0))
         node = b.order[self.rows, t]  # [batch]
         here = b.xy[self.rows, node]  # [batch, 2]
-        xy_k = b.xy.gather(1, state.position[..., None].expand(-1, -1, 2))  # [batch, K_max, 2]
-        to_target = torch.linalg.vector_norm(xy_k - here[:, None], dim=-1)  # [batch, K_max]
-        to_end = torch.linalg.vector_norm(self.ends - here[:, None], dim=-1)  # [batch, K_max]
+        size = state.tour.shape[-1]
+        points = b.xy.gather(1, state.tour.flatten(1)[..., None].expand(-1, -1, 2)).view(b.size, -1, size, 2)
+        tail, head = points[:, :, :-1], points[:, :, 1:]  # [batch, K_max, T - 1, 2] each leg's ends
+        detours = (
+            torch.linalg.vector_norm(tail - here[:, None, None], dim=-1)
+            + torch.linalg.vector_norm(head - here[:, None, None], dim=-1)
+            - torch.linalg.vector_norm(head - tail, dim=-1)
+        )  # [batch, K_max, T - 1]
+        legs = torch.arange(size - 1, device=b.xy.device)
+        detours = detours.masked_fill(legs >= (state.tour_size - 1)[..., None], float("inf"))
+        detour, slot = detours.min(-1)  # [batch, K_max]
         demand = b.demand[self.rows, node]  # [batch]
         fits = b.uav_valid & live[:, None] & (demand[:, None] <= state.load_left)
-        fits &= to_target + to_end <= state.range_left  # Eq. (21)
+        fits &= detour <= state.range_left  # Eq. (21) on the estimated tour
         virtual = torch.ones_like(live) if self.virtual_agent else ~fits.any(1)  # Eq. (22)
-        return Observation(node, demand, to_target, torch.cat([virtual[:, None], fits], 1), live)
+        return Observation(node, demand, detour, slot, torch.cat([virtual[:, None], fits], 1), live)
 
     def step(self, state: AllocState, obs: Observation, action: torch.Tensor) -> AllocState:
-        """The state after ``action`` (# [batch] long, 0 virtual, k + 1 UAV k); finished rows stay as they are."""
+        """The state after ``action`` (# [batch] long, 0 virtual, k + 1 UAV k); finished rows stay as they are.
+
+        The chosen UAV's tour gets i_t inserted after position ``obs.slot``.
+        """
         k_max = self.batch.max_uavs
         uav = obs.live & (action != VIRTUAL)  # [batch]
         chosen = torch.nn.functional.one_hot((action - 1).clamp(min=0), k_max).bool() & uav[:, None]  # [batch, K]
@@ -236,13 +276,27 @@ class AllocEnv:
             actions = actions.scatter(
                 1, t[:, None], torch.where(obs.live, action, state.actions[self.rows, t])[:, None]
             )
+        index = torch.arange(state.tour.shape[-1], device=state.tour.device)  # [T]
+        after = obs.slot[..., None]  # [batch, K, 1]
+        source = torch.where(index <= after, index, index - 1)  # shift the tail one place right
+        inserted = torch.where(index == after + 1, obs.node[:, None, None], state.tour.gather(2, source))
         return AllocState(
             step=state.step + obs.live.long(),
             position=torch.where(chosen, obs.node[:, None], state.position),
             load_left=state.load_left - torch.where(chosen, obs.demand[:, None], 0.0),
-            range_left=state.range_left - torch.where(chosen, obs.to_target, 0.0),
+            range_left=state.range_left - torch.where(chosen, obs.detour, 0.0),
             actions=actions,
+            tour=torch.where(chosen[..., None], inserted, state.tour),
+            tour_size=state.tour_size + chosen.long(),
         )
+
+    def tours(self, state: AllocState) -> list[list[np.ndarray]]:
+        """Per mission, per UAV, its targets in estimated-tour order (indices into the instance's targets)."""
+        b = self.batch
+        tour, size = state.tour.cpu().numpy(), state.tour_size.cpu().numpy()
+        uavs = b.uav_valid.sum(1).cpu().numpy()
+        return [[tour[row, k, 1 : size[row, k] - 1] - 2 * b.max_uavs for k in range(int(uavs[row]))]
+                for row in range(b.size)]  # fmt: skip
 
     def labels(self, actions: torch.Tensor) -> list[np.ndarray]:
         """Per mission, the label of every target (0..K-1, or -1 for the virtual agent); each # [N]."""

@@ -20,7 +20,8 @@ completion, so it costs one decoder step, not a rollout.
 
 After ``simulations`` per step the root's action is drawn from
 ``pi_mcts(a) ~ n(s, a)^(1/tau)`` (Eq. (33); tau = 0: the most visited) and the
-subtree is kept. The search shares the time left evenly over the steps left
+subtree is kept. The search follows a linear schedule (after step t it may
+have used (t + 1) / N of its budget; what a step leaves unused carries over)
 and never starts a batch it does not expect to finish; when the deadline
 passes, the current root's greedy completion (already known) finishes the
 allocation, so a search always returns a complete allocation.
@@ -233,17 +234,20 @@ def search_allocation(
     search = _Search(instance, policy, scorer, config)
     env = search.env
     root = search.expand(env.reset())[0]
+    begin, budget = time.perf_counter(), deadline.left()
     batch_s = None  # running estimate of one simulation batch's wall time
     searched = 0
     # Main loop: search at the root, commit one action, keep the subtree.
     while not root.terminal and deadline.left() > 0:
         if root.valid.sum() > 1:
-            share = deadline.left() / (search.n - root.step)  # the time left, shared over the steps left
+            # Linear schedule: after step t the search may have used (t + 1) / N of its budget, so time a
+            # step does not use (a forced choice, or a batch too long for one step's share) carries over.
+            allowed = budget * (root.step + 1) / search.n - (time.perf_counter() - begin)
             tic, sims = time.perf_counter(), 0
             while sims < config.simulations and deadline.left() > 0:
                 spent = time.perf_counter() - tic
-                if batch_s is not None and spent + batch_s > share:
-                    break  # no batch it cannot finish in its share
+                if batch_s is not None and spent + batch_s > allowed:
+                    break  # no batch it cannot finish within the schedule
                 t0 = time.perf_counter()
                 sims += search.simulate(root, min(config.leaf_batch, config.simulations - sims))
                 lap = time.perf_counter() - t0
