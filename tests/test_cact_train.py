@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import socket
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
 import torch
+import torch.multiprocessing as mp
 
 from app.cli import main
-from models.neural.allocator import load_allocator_weights
+from models.neural.allocator import AllocatorPolicy, load_allocator_weights
 from models.neural.cact import export_cact, train_cact
 from models.neural.cact_config import CactTrainConfig, load_cact_config
 from models.neural.checkpoint import load_checkpoint, load_weights, manifest_path
@@ -86,3 +89,30 @@ def test_cli_trains_cact(tmp_path, capsys):
     manifest = json.loads((tmp_path / "allocator.manifest.json").read_text())
     assert manifest["steps"] == 4 and set(manifest["sha256"]) == {"allocator", "router"}
     assert manifest["sha256"]["allocator"] == hashlib.sha256(allocator.read_bytes()).hexdigest()
+
+
+def _ddp_worker(rank: int, world: int, port: int, out_dir: str) -> None:
+    """One torchrun-like process: the environment torchrun would set, then the smoke run (3 + 1 steps)."""
+    os.environ.update(
+        MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), WORLD_SIZE=str(world), RANK=str(rank), LOCAL_RANK=str(rank)
+    )
+    torch.set_num_threads(1)
+    result = train_cact(load_cact_config(SMOKE), Path(out_dir) / "run", progress=False)
+    torch.save({"allocator": result.allocator.state_dict(), "router": result.router.state_dict()},
+               Path(out_dir) / f"rank{rank}.pt")  # fmt: skip
+
+
+def test_two_process_distributed_cact_keeps_both_networks_identical_across_ranks(tmp_path):
+    """Two gloo processes: after Phases II and III both ranks hold the same allocator and router, both trained."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    mp.spawn(_ddp_worker, args=(2, port, str(tmp_path)), nprocs=2, join=True)
+    ranks = [torch.load(tmp_path / f"rank{r}.pt", weights_only=True) for r in (0, 1)]
+    for net in ("allocator", "router"):
+        assert all(torch.equal(ranks[0][net][k], ranks[1][net][k]) for k in ranks[0][net])
+    torch.manual_seed(load_cact_config(SMOKE).seed)
+    initial = AllocatorPolicy(load_cact_config(SMOKE).allocator).state_dict()
+    assert not all(torch.equal(ranks[0]["allocator"][k], initial[k]) for k in initial)
+    saved = load_checkpoint(tmp_path / "run" / "latest.pt")
+    assert saved.step == 4 and saved.hardware["world_size"] == 2

@@ -17,9 +17,12 @@ exported weights are ``config.router_weights``. Then, per step s:
   one POMO step (Eq. (34)) of the router on sub-problems built from that
   step's sampled allocations (line 35).
 
-Data and sampling of step s come from the seed ``[seed, s]``, so a resumed
-run repeats. One process only: data-parallel training (as the router's) is
-not implemented here.
+Data and sampling of step s come from the seed ``[seed, s]`` (``[seed, s,
+rank]`` for process ``rank`` of a data-parallel run), so a resumed run
+repeats. Under torchrun (``WORLD_SIZE`` > 1) the allocator and the router are
+wrapped in ``DistributedDataParallel`` (gloo on CPU, nccl on CUDA): every
+process draws its own missions, gradients are averaged, process 0 validates,
+checkpoints and logs, and tells the others when the baseline copies.
 """
 
 from __future__ import annotations
@@ -36,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from ..problem import Instance
@@ -61,12 +66,14 @@ from .config import PolicyConfig
 from .decode import Greedy, Sampling
 from .features import Subproblem, build_batch, normalise
 from .policy import RoutingPolicy
-from .train import resolve_device
+from .train import mean_over_ranks, resolve_device
 
 __all__ = ["CACT_LOG_COLUMNS", "CactResult", "export_cact", "router_pomo_step", "train_cact", "validate"]
 
 #: Columns of a C-ACT run's ``log.csv``.
 CACT_LOG_COLUMNS = ("step", "phase", "lam", "train_reward", "val_reward", "wall_s")
+#: The networks a checkpoint holds.
+_SAVED = ("allocator", "baseline", "router")
 #: Config fields a resumed run may change.
 _RESUMABLE_CHANGES = frozenset({"phase3_steps", "val_every", "checkpoint_every", "num_threads"})
 
@@ -103,14 +110,20 @@ def router_pomo_step(router, optimizer, subs: list[Subproblem], views: int, max_
     return float(reward.mean())
 
 
-def _allocator_step(nets: dict, optimizers: dict, config: CactTrainConfig, step: int, device) -> tuple[float, list]:
-    """Algorithm 1 lines 16-28 (or line 33 in Phase III); returns mean R and the sampled sub-problems."""
-    rng = np.random.default_rng([config.seed, step])
+def _allocator_step(
+    nets: dict, optimizers: dict, config: CactTrainConfig, step: int, device, rank: int = -1
+) -> tuple[float, list]:
+    """Algorithm 1 lines 16-28 (or line 33 in Phase III); returns mean R and the sampled sub-problems.
+
+    ``nets["trained"]`` is the allocator as it is trained (wrapped for data parallelism or not);
+    ``rank`` >= 0 adds the process rank to the step's seed.
+    """
+    rng = np.random.default_rng([config.seed, step] + ([rank] if rank >= 0 else []))
     lam = config.lam(step)
     missions = [config.data.draw(rng) for _ in range(config.batch_size)]
     batch = build_alloc_batch(missions, lam).to(device)
     generator = torch.Generator(device).manual_seed(int(rng.integers(2**62)))
-    sampled = nets["allocator"](batch, Sampling(generator), config.virtual_agent)  # A* (line 19)
+    sampled = nets["trained"](batch, Sampling(generator), config.virtual_agent)  # A* (line 19)
     with torch.no_grad():
         greedy = nets["baseline"](batch, Greedy(), config.virtual_agent)  # A*_bl (line 23)
     env = AllocEnv(batch)
@@ -150,6 +163,15 @@ def _router(config: CactTrainConfig, device) -> RoutingPolicy:
     return load_weights(path, device).train()
 
 
+def _broadcast_flag(flag: bool, device, world: int) -> bool:
+    """Process 0's ``flag`` on every process."""
+    if world == 1:
+        return flag
+    tensor = torch.tensor([int(flag)], device=device)
+    dist.broadcast(tensor, 0)
+    return bool(tensor)
+
+
 def _log(out_dir: Path, step: int, row: dict | None = None) -> None:
     """Append ``row``; without one, (re)start the log keeping the rows up to ``step``."""
     path = out_dir / LOG
@@ -181,13 +203,18 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
     progress
         Show a tqdm progress bar.
     """
-    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
-        raise ValueError("C-ACT training runs in one process (no torchrun data-parallel yet).")
-    device = resolve_device(config.device)
+    world, rank = int(os.environ.get("WORLD_SIZE", "1")), int(os.environ.get("RANK", "0"))
+    device = resolve_device(config.device, int(os.environ.get("LOCAL_RANK", "0")))
+    owns_group = world > 1 and not dist.is_initialized()
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
+    if owns_group:
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
     if config.num_threads:
         torch.set_num_threads(config.num_threads)
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    if rank == 0:
+        out_dir.mkdir(parents=True, exist_ok=True)
     # 1. The networks and optimisers: fresh from the seed (router from Phase I), or the latest checkpoint.
     torch.manual_seed(config.seed)
     allocator = AllocatorPolicy(config.allocator).to(device)
@@ -203,26 +230,30 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
         changed = sorted(k for k in current if current[k] != saved.config.get(k) and k not in _RESUMABLE_CHANGES)
         if changed:
             raise ValueError(f"cannot resume: {', '.join(changed)} differ(s) from the checkpoint's config.")
-        for name, net in nets.items():
-            net.load_state_dict(saved.model[name])
+        for name in _SAVED:
+            nets[name].load_state_dict(saved.model[name])
         for name, optimizer in optimizers.items():
             optimizer.load_state_dict(saved.optimizer[name])
         torch.set_rng_state(saved.torch_rng)
         step, wall_s, best_val = saved.step, saved.wall_s, saved.best_val
-    (out_dir / CONFIG).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
-    _log(out_dir, step)
+    ids = [device.index] if device.type == "cuda" else None
+    nets["trained"] = DistributedDataParallel(allocator, device_ids=ids) if world > 1 else allocator
+    trained_router = DistributedDataParallel(nets["router"], device_ids=ids) if world > 1 else nets["router"]
+    if rank == 0:
+        (out_dir / CONFIG).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+        _log(out_dir, step)
     val_missions = [config.data.draw(np.random.default_rng([config.val_seed, i])) for i in range(config.val_size)]
-    info = hardware(device, 1)
+    info = hardware(device, world)
     router_policy = nets["router"].config_dict()
-    bar = tqdm(total=config.steps, initial=step, disable=not progress, desc="cact", unit="step")
+    bar = tqdm(total=config.steps, initial=step, disable=not (progress and rank == 0), desc="cact", unit="step")
     tic, rewards = time.perf_counter(), []
     # 2. The loop: an allocator step (+ a router step in Phase III), now and then validation and checkpoints.
     while step < config.steps:
-        reward, subs = _allocator_step(nets, optimizers, config, step, device)
+        reward, subs = _allocator_step(nets, optimizers, config, step, device, rank if world > 1 else -1)
         if step >= config.phase2_steps and subs:  # Phase III, lines 34-36
-            seed = int(np.random.default_rng([config.seed, step, 1]).integers(2**62))
+            seed = int(np.random.default_rng([config.seed, step, 1] + ([rank] if world > 1 else [])).integers(2**62))
             generator = torch.Generator(device).manual_seed(seed)
-            router_pomo_step(nets["router"], optimizers["router"], subs, config.num_augmentations,
+            router_pomo_step(trained_router, optimizers["router"], subs, config.num_augmentations,
                              config.max_grad_norm, generator)  # fmt: skip
         rewards.append(reward)
         step += 1
@@ -230,14 +261,19 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
         validating = step % config.val_every == 0 or step == config.steps
         if not (validating or step % config.checkpoint_every == 0):
             continue
-        val = validate(allocator, nets["router"], val_missions, device) if validating else None
-        improved = val is not None and val > best_val
-        if improved:  # line 29: the baseline copies an improved allocator
-            best_val = val
+        train_reward = mean_over_ranks(float(np.mean(rewards)), device, world)
+        rewards = []
+        val = validate(allocator, nets["router"], val_missions, device) if validating and rank == 0 else None
+        improved = _broadcast_flag(val is not None and val > best_val, device, world)
+        if improved:  # line 29: the baseline copies an improved allocator (on every process)
+            best_val = val if val is not None else best_val
             nets["baseline"].load_state_dict(allocator.state_dict())
+        if rank != 0:
+            dist.barrier()
+            continue
         now = wall_s + time.perf_counter() - tic
         state = Checkpoint(
-            step, now, best_val, {k: v.state_dict() for k, v in nets.items()} | {"router_policy": router_policy},
+            step, now, best_val, {k: nets[k].state_dict() for k in _SAVED} | {"router_policy": router_policy},
             {k: v.state_dict() for k, v in optimizers.items()}, torch.get_rng_state(), config.to_dict(), info,
         )  # fmt: skip
         if improved:
@@ -245,13 +281,16 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
         save_checkpoint(out_dir / LATEST, state)
         phase = "II" if step <= config.phase2_steps else "III"
         row = {"step": step, "phase": phase, "lam": f"{config.lam(step - 1):.4f}",
-               "train_reward": f"{np.mean(rewards):.6f}", "val_reward": "" if val is None else f"{val:.6f}",
+               "train_reward": f"{train_reward:.6f}", "val_reward": "" if val is None else f"{val:.6f}",
                "wall_s": f"{now:.1f}"}  # fmt: skip
         _log(out_dir, step, row)
-        rewards = []
         bar.set_postfix(train=row["train_reward"], val=row["val_reward"] or "-")
+        if world > 1:
+            dist.barrier()
     bar.close()
     wall_s += time.perf_counter() - tic
+    if owns_group:
+        dist.destroy_process_group()
     return CactResult(step, best_val, wall_s, out_dir, allocator, nets["router"])
 
 

@@ -42,7 +42,7 @@ from .features import SubproblemBatch, build_batch, normalise
 from .policy import RoutingPolicy
 from .subproblems import draw_subproblems, validation_set
 
-__all__ = ["TrainResult", "evaluate_greedy", "resolve_device", "train_router"]
+__all__ = ["TrainResult", "evaluate_greedy", "mean_over_ranks", "resolve_device", "train_router"]
 
 #: Config fields a resumed run may change (everything else must match the checkpoint).
 _RESUMABLE_CHANGES = frozenset({"steps", "val_every", "checkpoint_every", "num_threads"})
@@ -130,7 +130,8 @@ def _append_log(out_dir: Path, row: dict) -> None:
         csv.DictWriter(handle, LOG_COLUMNS).writerow(row)
 
 
-def _mean_over_ranks(value: float, device, world: int) -> float:
+def mean_over_ranks(value: float, device, world: int) -> float:
+    """The mean of ``value`` over the processes of a data-parallel run (``value`` itself for one)."""
     if world == 1:
         return value
     tensor = torch.tensor([value], dtype=torch.float64, device=device)
@@ -196,7 +197,7 @@ def train_router(
         validate = step % config.val_every == 0 or step == config.steps
         if not (validate or step % config.checkpoint_every == 0):
             continue
-        train_reward = _mean_over_ranks(float(np.mean(rewards)), device, world)
+        train_reward = mean_over_ranks(float(np.mean(rewards)), device, world)
         rewards = []
         if rank == 0:
             val = evaluate_greedy(policy, val_batch) if validate else None
