@@ -87,6 +87,7 @@ class AllocBatch:
     uav_valid: torch.Tensor  # [batch, K_max] bool
     order: torch.Tensor  # [batch, N_max] long, node index of the target decided at step t
     num_steps: torch.Tensor  # [batch] long, N of each mission
+    dist: torch.Tensor  # [batch, n, n] distances between the normalised nodes
 
     @property
     def size(self) -> int:
@@ -146,9 +147,11 @@ def build_alloc_batch(instances: Sequence[Instance], lam: float = 1.0) -> AllocB
         uav_valid[row, :k] = True
         order[row, :m] = 2 * k_max + target_order(inst)
     t = torch.from_numpy
+    xy_t = t(xy)
+    dist = torch.cdist(xy_t, xy_t, compute_mode="donot_use_mm_for_euclid_dist")
     return AllocBatch(
-        t(xy), t(prize), t(demand), t(valid), t(capacity), t(range_), t(uav_valid), t(order),
-        torch.tensor([i.num_targets for i in instances], dtype=torch.long),
+        xy_t, t(prize), t(demand), t(valid), t(capacity), t(range_), t(uav_valid), t(order),
+        torch.tensor([i.num_targets for i in instances], dtype=torch.long), dist,
     )  # fmt: skip
 
 
@@ -244,17 +247,15 @@ class AllocEnv:
         live = ~self.done(state)  # [batch]
         t = state.step.clamp(max=max(b.max_steps - 1, 0))
         node = b.order[self.rows, t]  # [batch]
-        here = b.xy[self.rows, node]  # [batch, 2]
-        size = state.tour.shape[-1]
-        points = b.xy.gather(1, state.tour.flatten(1)[..., None].expand(-1, -1, 2)).view(b.size, -1, size, 2)
-        tail, head = points[:, :, :-1], points[:, :, 1:]  # [batch, K_max, T - 1, 2] each leg's ends
-        detours = (
-            torch.linalg.vector_norm(tail - here[:, None, None], dim=-1)
-            + torch.linalg.vector_norm(head - here[:, None, None], dim=-1)
-            - torch.linalg.vector_norm(head - tail, dim=-1)
-        )  # [batch, K_max, T - 1]
-        legs = torch.arange(size - 1, device=b.xy.device)
-        detours = detours.masked_fill(legs >= (state.tour_size - 1)[..., None], float("inf"))
+        size = int(state.tour_size.max())  # tours are padded beyond their size: look at the used part only
+        tour = state.tour[:, :, :size]
+        tail, head = tour[:, :, :-1].flatten(1), tour[:, :, 1:].flatten(1)  # [batch, K_max (T - 1)] leg ends
+        to_node = b.dist[self.rows, node]  # [batch, n] c(j, i_t) for every node j
+        n = b.dist.shape[-1]
+        legs = b.dist.flatten(1).gather(1, tail * n + head)  # c(tail, head)
+        detours = (to_node.gather(1, tail) + to_node.gather(1, head) - legs).view(b.size, -1, size - 1)
+        unused = torch.arange(size - 1, device=b.xy.device) >= (state.tour_size - 1)[..., None]
+        detours = detours.masked_fill(unused, float("inf"))  # [batch, K_max, T - 1]
         detour, slot = detours.min(-1)  # [batch, K_max]
         demand = b.demand[self.rows, node]  # [batch]
         fits = b.uav_valid & live[:, None] & (demand[:, None] <= state.load_left)
@@ -276,17 +277,22 @@ class AllocEnv:
             actions = actions.scatter(
                 1, t[:, None], torch.where(obs.live, action, state.actions[self.rows, t])[:, None]
             )
-        index = torch.arange(state.tour.shape[-1], device=state.tour.device)  # [T]
-        after = obs.slot[..., None]  # [batch, K, 1]
+        # Insert i_t into the chosen UAV's tour (one tour per row; rows without a UAV keep theirs).
+        k = (action - 1).clamp(min=0)  # [batch]
+        tour = state.tour[self.rows, k]  # [batch, T]
+        after = obs.slot[self.rows, k][:, None]  # [batch, 1]
+        index = torch.arange(tour.shape[-1], device=tour.device)  # [T]
         source = torch.where(index <= after, index, index - 1)  # shift the tail one place right
-        inserted = torch.where(index == after + 1, obs.node[:, None, None], state.tour.gather(2, source))
+        inserted = torch.where(index == after + 1, obs.node[:, None], tour.gather(1, source))
+        tours = state.tour.clone()
+        tours[self.rows, k] = torch.where(uav[:, None], inserted, tour)
         return AllocState(
             step=state.step + obs.live.long(),
             position=torch.where(chosen, obs.node[:, None], state.position),
             load_left=state.load_left - torch.where(chosen, obs.demand[:, None], 0.0),
             range_left=state.range_left - torch.where(chosen, obs.detour, 0.0),
             actions=actions,
-            tour=torch.where(chosen[..., None], inserted, state.tour),
+            tour=tours,
             tour_size=state.tour_size + chosen.long(),
         )
 

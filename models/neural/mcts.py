@@ -21,8 +21,10 @@ completion, so it costs one decoder step, not a rollout.
 After ``simulations`` per step the root's action is drawn from
 ``pi_mcts(a) ~ n(s, a)^(1/tau)`` (Eq. (33); tau = 0: the most visited) and the
 subtree is kept. The search follows a linear schedule (after step t it may
-have used (t + 1) / N of its budget; what a step leaves unused carries over)
-and never starts a batch it does not expect to finish; when the deadline
+have used (t + 1) / H of its budget, H the steps up to the last target the
+root's greedy completion gives a UAV; what a step leaves unused carries over)
+and never starts a batch it does not expect to finish (a batch's cost is
+estimated in proportion to the targets left to decide); when the deadline
 passes, the current root's greedy completion (already known) finishes the
 allocation, so a search always returns a complete allocation.
 """
@@ -37,7 +39,7 @@ import torch
 
 from ..planners.base import Deadline
 from ..problem import Instance
-from .alloc_env import AllocEnv, AllocState, build_alloc_batch
+from .alloc_env import VIRTUAL, AllocEnv, AllocState, build_alloc_batch
 from .alloc_reward import AllocationScorer
 from .allocator import AllocatorPolicy, allocation_rollout
 from .decode import Greedy
@@ -235,23 +237,28 @@ def search_allocation(
     env = search.env
     root = search.expand(env.reset())[0]
     begin, budget = time.perf_counter(), deadline.left()
-    batch_s = None  # running estimate of one simulation batch's wall time
+    rate = None  # running estimate of one simulation batch's wall time per undecided target
     searched = 0
     # Main loop: search at the root, commit one action, keep the subtree.
     while not root.terminal and deadline.left() > 0:
         if root.valid.sum() > 1:
-            # Linear schedule: after step t the search may have used (t + 1) / N of its budget, so time a
-            # step does not use (a forced choice, or a batch too long for one step's share) carries over.
-            allowed = budget * (root.step + 1) / search.n - (time.perf_counter() - begin)
+            # Linear schedule over the steps still to decide: after step t the search may have used
+            # (t + 1) / H of its budget, H = 1 + the last step the root's greedy completion gives a UAV
+            # (later targets are all rejected, mostly because the fleet is full). Time a step does not use
+            # (a forced choice, or a batch too long for one step's share) carries over.
+            uav_steps = np.flatnonzero(root.completion[: search.n] != VIRTUAL)
+            horizon = max(int(uav_steps[-1]) + 1 if uav_steps.size else 0, root.step + 1)
+            allowed = budget * (root.step + 1) / horizon - (time.perf_counter() - begin)
             tic, sims = time.perf_counter(), 0
             while sims < config.simulations and deadline.left() > 0:
                 spent = time.perf_counter() - tic
-                if batch_s is not None and spent + batch_s > allowed:
+                left = search.n - root.step  # a batch's rollouts decide the targets left: cost ~ left
+                if rate is not None and spent + rate * left > allowed:
                     break  # no batch it cannot finish within the schedule
                 t0 = time.perf_counter()
                 sims += search.simulate(root, min(config.leaf_batch, config.simulations - sims))
                 lap = time.perf_counter() - t0
-                batch_s = lap if batch_s is None else 0.7 * batch_s + 0.3 * lap
+                rate = lap / left if rate is None else 0.7 * rate + 0.3 * lap / left
             searched += sims > 0
         root = search.child(root, search.commit(root, rng))
     # The root's greedy completion finishes the allocation (all of it, if the root is terminal).
