@@ -50,10 +50,12 @@ def _names(text: str) -> list[str]:
 def _pairs(text: str) -> list[tuple[str, str]]:
     pairs = []
     for item in _names(text):
-        a, sep, b = item.partition(":")
-        if not sep or not a or not b:
+        # A and B may carry options (NAME:key=value:...): B starts at the first later part without "=".
+        parts = item.split(":")
+        cut = next((i for i, part in enumerate(parts) if i and "=" not in part), None)
+        if cut is None or not parts[0] or not parts[cut]:
             raise argparse.ArgumentTypeError(f"pair '{item}' should read A:B")
-        pairs.append((a, b))
+        pairs.append((":".join(parts[:cut]), ":".join(parts[cut:])))
     return pairs
 
 
@@ -82,7 +84,7 @@ def _cmd_solve(args) -> None:
 def _planner(get_planner, name):
     try:
         return get_planner(name)
-    except KeyError as exc:
+    except (KeyError, ValueError) as exc:
         raise CliError(exc.args[0]) from None
 
 
@@ -267,7 +269,11 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("solve", help="plan one instance (instance JSON or a Chao TOP file)")
     p.add_argument("instance", help="instance JSON (.json) or Chao TOP file (.txt)")
-    p.add_argument("--planner", default="kmeans+ortools", help="planner name (see `uavplan planners`)")
+    p.add_argument(
+        "--planner",
+        default="kmeans+ortools",
+        help="planner name (see `uavplan planners`); NAME:key=value:... sets its options",
+    )
     p.add_argument("--time-limit", type=_positive_float, default=10.0, help="seconds (default 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("-o", "--output", help="write the plan JSON here")
@@ -284,7 +290,10 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="compare planners; tables like the paper's Tables 2-3, or Chao gaps")
     p.add_argument(
-        "--planners", type=_names, required=True, help="comma-separated planner names, each NAME or NAME@SECONDS"
+        "--planners",
+        type=_names,
+        required=True,
+        help="comma-separated planner names, each NAME or NAME@SECONDS; NAME:key=value:... sets options",
     )
     p.add_argument("--sizes", type=_int_list, default=[80, 100, 200, 300], help="N values (default 80,100,200,300)")
     p.add_argument("--uavs", type=int, default=6, help="K (default 6)")

@@ -112,3 +112,13 @@ def test_bench_rejects_a_bad_per_planner_limit(capsys):
     """A per-planner time limit that is not a positive number is a one-line error."""
     assert main(["bench", "--planners", "pyvrp@soon", "--sizes", "10", "--count", "1"]) == 2
     assert "--planners: pyvrp@soon: time limit" in capsys.readouterr().err
+
+
+def test_bench_pairs_may_name_planners_with_options():
+    """In --pairs, B starts at the first ':'-part that is not an option (options always hold '=')."""
+    from app.cli import _pairs
+
+    assert _pairs("mcts+trans:simulations=40:kmeans+trans,pyvrp:mcts+trans:value_pomo=true") == [
+        ("mcts+trans:simulations=40", "kmeans+trans"),
+        ("pyvrp", "mcts+trans:value_pomo=true"),
+    ]

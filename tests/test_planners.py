@@ -119,3 +119,20 @@ def test_classical_planners_never_import_torch():
         "sys.exit('torch' in sys.modules)"
     )
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+def test_planner_options_set_dataclass_fields_and_label_the_planner():
+    """``NAME:key=value:...`` converts each value to the field's type; the whole string becomes the label."""
+    planner = get_planner("mcts+trans:simulations=40:value_pomo=true:c_puct=0.5")
+    assert (planner.simulations, planner.value_pomo, planner.c_puct) == (40, True, 0.5)
+    assert planner.name == "mcts+trans:simulations=40:value_pomo=true:c_puct=0.5"
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [("mcts+trans:sims=40", "options: allocator_weights, c_puct"), ("mcts+trans:simulations=many", "'simulations'"),
+     ("mcts+trans:value_pomo=maybe", "'value_pomo'"), ("mcts+trans:simulations", "bad planner option")],
+)  # fmt: skip
+def test_bad_planner_options_are_named(spec, message):
+    with pytest.raises(ValueError, match=message):
+        get_planner(spec)

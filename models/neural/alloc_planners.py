@@ -89,11 +89,13 @@ class MCTSPlanner(_Learned):
         As :class:`GreedyAllocPlanner`.
     simulations, c_puct, tau, leaf_batch
         Search parameters (:class:`~models.neural.mcts.MCTSConfig`; defaults 80, 1.0, 0, 8).
+    value_pomo
+        Value leaves by POMO-8 routing instead of the router's greedy rollout (Eq. (31)).
 
     Notes
     -----
     The search uses 85 % of ``time_limit``; leaves are routed greedily
-    (Eq. (31)), the final plan with POMO-8 unless ``pomo=False``. The same
+    (Eq. (31)) unless ``value_pomo``, the final plan with POMO-8 unless ``pomo=False``. The same
     seed gives the same plan when the search finishes its simulations before
     the clock stops it.
     """
@@ -103,6 +105,7 @@ class MCTSPlanner(_Learned):
     c_puct: float = 1.0
     tau: float = 0.0
     leaf_batch: int = 8
+    value_pomo: bool = False
 
     def __post_init__(self) -> None:
         MCTSConfig(self.simulations, self.c_puct, self.tau, self.leaf_batch)  # validates
@@ -115,7 +118,7 @@ class MCTSPlanner(_Learned):
             return Plan.empty(instance, self.name, deadline.elapsed())
         config = MCTSConfig(self.simulations, self.c_puct, self.tau, self.leaf_batch)
         search_deadline = Deadline(max(time_limit * _SEARCH_SHARE - deadline.elapsed(), 1e-3))
-        scorer = AllocationScorer(instance, router, pomo=False)
+        scorer = AllocationScorer(instance, router, pomo=self.value_pomo)
         result = search_allocation(instance, allocator, scorer, config, search_deadline, np.random.default_rng(seed))
         with torch.inference_mode():
             return self._plan(instance, result.labels, router, deadline)

@@ -39,12 +39,49 @@ def planner_names() -> list[str]:
 
 
 def get_planner(name: str) -> Planner:
-    """A new planner by name; raises ``KeyError`` with the known names."""
+    """A new planner by name; raises ``KeyError`` with the known names.
+
+    ``NAME:key=value:key=value`` sets fields of a dataclass planner, e.g.
+    ``mcts+trans:simulations=40:value_pomo=true``; the planner is then labelled
+    with the whole string. Unknown fields and bad values raise ``ValueError``.
+    """
+    base, _, options = name.partition(":")
     try:
-        factory = _FACTORIES[name]
+        factory = _FACTORIES[base]
     except KeyError:
-        raise KeyError(f"unknown planner '{name}' (known: {', '.join(planner_names())})") from None
-    return factory()
+        raise KeyError(f"unknown planner '{base}' (known: {', '.join(planner_names())})") from None
+    planner = factory()
+    if not options:
+        return planner
+    return _with_options(planner, name, options)
+
+
+def _with_options(planner: Planner, name: str, options: str) -> Planner:
+    """``planner`` with the fields of ``key=value:...`` replaced and its name set to ``name``."""
+    import dataclasses
+
+    if not dataclasses.is_dataclass(planner):
+        raise ValueError(f"planner '{name.partition(':')[0]}' takes no options.")
+    fields = {f.name: f for f in dataclasses.fields(planner) if f.name != "name"}
+    changes: dict = {"name": name}
+    for item in options.split(":"):
+        key, sep, text = item.partition("=")
+        if not sep or key not in fields:
+            raise ValueError(f"bad planner option '{item}' in '{name}' (options: {', '.join(sorted(fields))}).")
+        current = getattr(planner, key)
+        try:
+            if isinstance(current, bool):
+                if text.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError
+                value = text.lower() in ("true", "1")
+            elif isinstance(current, int | float):
+                value = type(current)(text)
+            else:
+                value = text
+        except ValueError:
+            raise ValueError(f"bad value for planner option '{key}' in '{name}': {text!r}.") from None
+        changes[key] = value
+    return dataclasses.replace(planner, **changes)
 
 
 def _hierarchical(allocator: str, router: str) -> Planner:
