@@ -14,10 +14,12 @@ import torch
 import torch.multiprocessing as mp
 
 from app.cli import main
-from models.neural.allocator import AllocatorPolicy, load_allocator_weights
+from models.neural.alloc_env import AllocEnv, build_alloc_batch
+from models.neural.allocator import AllocatorPolicy, allocation_rollout, load_allocator_weights
 from models.neural.cact import export_cact, train_cact
 from models.neural.cact_config import CactTrainConfig, load_cact_config
 from models.neural.checkpoint import load_checkpoint, load_weights, manifest_path
+from models.problem import Instance
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 SMOKE = CONFIGS / "cact_smoke.json"
@@ -39,7 +41,7 @@ def test_config_files_map_one_to_one_onto_the_dataclass(name):
         ("UnknownKey", lambda raw: raw | {"batchsize": 3}, "config has unknown key\\(s\\): batchsize"),
         ("MissingAllocator", lambda raw: {k: v for k, v in raw.items() if k != "allocator"}, "'allocator' object"),
         ("LambdaBelowOne", lambda raw: raw | {"lambda_end": 0.9}, "1 <= lambda_end <= lambda_start"),
-        ("NoSteps", lambda raw: raw | {"phase2_steps": 0, "phase3_steps": 0}, "not both 0"),
+        ("NoSteps", lambda raw: raw | {"phase2_steps": 0, "phase3_steps": 0}, "not all 0"),
         ("FleetEmpty", lambda raw: raw | {"data": raw["data"] | {"num_uavs": [0, 3]}}, "num_uavs must be a range"),
     ],
 )
@@ -116,3 +118,28 @@ def test_two_process_distributed_cact_keeps_both_networks_identical_across_ranks
     assert not all(torch.equal(ranks[0]["allocator"][k], initial[k]) for k in initial)
     saved = load_checkpoint(tmp_path / "run" / "latest.pt")
     assert saved.step == 4 and saved.hardware["world_size"] == 2
+
+
+def test_phase0_imitation_precedes_phase2_and_lambda_waits_for_it(tmp_path):
+    """2 imitation steps (lambda 1), then Phase II anneals from 1.4 as without them; the loss is logged negated."""
+    config = replace(load_cact_config(SMOKE), phase0_steps=2)
+    assert [config.phase(s) for s in range(6)] == ["0", "0", "II", "II", "II", "III"]
+    assert [round(config.lam(s), 12) for s in range(6)] == [1.0, 1.0, 1.4, 1.2, 1.0, 1.0]
+    result = train_cact(config, tmp_path / "run", progress=False)
+    rows = [r.split(",") for r in (tmp_path / "run" / "log.csv").read_text().splitlines()[1:]]
+    assert result.step == 6 and [r[1] for r in rows] == ["0", "0", "II", "II", "II", "III"]
+    assert float(rows[0][3]) < 0  # minus the cross-entropy
+
+
+def test_teacher_forcing_replays_allowed_actions_and_rejects_forbidden_ones():
+    """Target T0 weighs 3: no UAV may take it, so the teacher's 'UAV 1' becomes the virtual agent; T1 keeps UAV 0."""
+    from models.neural.cact import Teacher
+
+    inst = Instance([0, 0], [[1, 0], [0, 1]], [5, 1], [3, 0.5], [1, 2], [10, 10])
+    batch = build_alloc_batch([inst])
+    order = (batch.order[0] - 2 * batch.max_uavs).tolist()
+    wanted = {0: 2, 1: 1}  # target -> action (k + 1)
+    policy = AllocatorPolicy(load_cact_config(SMOKE).allocator)
+    with torch.no_grad():
+        result = allocation_rollout(policy, batch, Teacher(torch.tensor([[wanted[t] for t in order]])))
+    assert AllocEnv(batch).labels(result.state.actions)[0].tolist() == [-1, 0]

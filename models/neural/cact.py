@@ -3,6 +3,16 @@
 Phase I (the router's POMO pre-training) is :func:`.train.train_router`; its
 exported weights are ``config.router_weights``. Then, per step s:
 
+* **Phase 0** (s < ``phase0_steps``; not in the paper, 0 steps by default):
+  an imitation warm start. The teacher allocates each mission by K-Means
+  (:class:`~models.planners.allocation.KMeansAllocator`), the frozen router
+  routes it (POMO-8), and a target's label is the UAV whose route serves it,
+  else the virtual agent. The allocator is driven through the environment
+  along those labels (teacher forcing; where the mask forbids a label the
+  virtual agent stands in) and minimises the cross-entropy of the labels.
+  REINFORCE alone (Phase II) learns slowly from a random start; this gives it
+  the teacher's allocation to start from.
+
 * **Phase II** (s < ``phase2_steps``, lines 15-30): lambda_s from the cosine
   schedule of line 16 scales every capacity and range, in the allocator's
   mask and in the routing (Eq. (35)). The allocator samples an allocation A
@@ -108,6 +118,62 @@ def router_pomo_step(router, optimizer, subs: list[Subproblem], views: int, max_
     torch.nn.utils.clip_grad_norm_(router.parameters(), max_grad_norm)
     optimizer.step()
     return float(reward.mean())
+
+
+class Teacher:
+    """A decode strategy that replays given actions (# [batch, N_max], in decision order), step by step.
+
+    Where an action is masked (-inf) it picks the virtual agent if allowed, else the policy's best action.
+    """
+
+    def __init__(self, actions: torch.Tensor) -> None:
+        self.actions, self.t = actions, 0
+
+    def select(self, log_probs: torch.Tensor) -> torch.Tensor:
+        """The teacher's action of the current step (or its stand-in)."""
+        t = min(self.t, self.actions.shape[1] - 1)
+        self.t += 1
+        action = self.actions[:, t] if self.actions.shape[1] else torch.zeros_like(log_probs[:, 0], dtype=torch.long)
+        allowed = torch.isfinite(log_probs.gather(1, action[:, None])).squeeze(1)
+        stand_in = torch.where(torch.isfinite(log_probs[:, 0]), 0, log_probs.argmax(1))
+        return torch.where(allowed, action, stand_in)
+
+
+def teacher_labels(missions: list[Instance], router: RoutingPolicy, rng: np.random.Generator) -> list[np.ndarray]:
+    """Phase 0's labels: K-Means candidates routed by the router (POMO-8); a target's UAV if served, else -1."""
+    from ..planners.allocation import KMeansAllocator
+
+    allocator = KMeansAllocator()
+    candidates = [allocator.allocate(m, rng) for m in missions]
+    _, plans = routed_objectives(missions, candidates, router, pomo=True)
+    labels = []
+    for mission, plan in zip(missions, plans, strict=True):
+        label = np.full(mission.num_targets, -1, dtype=np.int64)
+        for k, route in enumerate(plan):
+            label[list(route)] = k
+        labels.append(label)
+    return labels
+
+
+def imitation_step(nets: dict, optimizers: dict, config: CactTrainConfig, step: int, device, rank: int = -1) -> float:
+    """One Phase 0 step: cross-entropy of the teacher's labels under teacher forcing; returns the mean loss."""
+    rng = np.random.default_rng([config.seed, step] + ([rank] if rank >= 0 else []))
+    missions = [config.data.draw(rng) for _ in range(config.batch_size)]
+    with torch.no_grad():
+        labels = teacher_labels(missions, nets["router"], rng)
+    batch = build_alloc_batch(missions).to(device)
+    order = batch.order.cpu().numpy() - 2 * batch.max_uavs  # [batch, N_max] target decided at step t
+    actions = np.zeros(order.shape, dtype=np.int64)
+    for row, label in enumerate(labels):
+        m = len(label)
+        actions[row, :m] = label[order[row, :m]] + 1  # -1 (virtual agent) -> action 0
+    forced = nets["trained"](batch, Teacher(torch.as_tensor(actions, device=device)), config.virtual_agent)
+    loss = -(forced.log_prob / batch.num_steps.clamp(min=1).to(device)).mean()
+    optimizers["allocator"].zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(nets["allocator"].parameters(), config.max_grad_norm)
+    optimizers["allocator"].step()
+    return float(loss.detach())
 
 
 def _allocator_step(
@@ -226,8 +292,10 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
     step, wall_s, best_val = 0, 0.0, -math.inf
     if resume and (out_dir / LATEST).exists():
         saved = load_checkpoint(out_dir / LATEST)
-        current = config.to_dict()
-        changed = sorted(k for k in current if current[k] != saved.config.get(k) and k not in _RESUMABLE_CHANGES)
+        current, defaults = config.to_dict(), CactTrainConfig().to_dict()  # fields newer than the run: defaults
+        changed = sorted(
+            k for k in current if current[k] != saved.config.get(k, defaults[k]) and k not in _RESUMABLE_CHANGES
+        )
         if changed:
             raise ValueError(f"cannot resume: {', '.join(changed)} differ(s) from the checkpoint's config.")
         for name in _SAVED:
@@ -249,8 +317,12 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
     tic, rewards = time.perf_counter(), []
     # 2. The loop: an allocator step (+ a router step in Phase III), now and then validation and checkpoints.
     while step < config.steps:
-        reward, subs = _allocator_step(nets, optimizers, config, step, device, rank if world > 1 else -1)
-        if step >= config.phase2_steps and subs:  # Phase III, lines 34-36
+        phase = config.phase(step)
+        if phase == "0":
+            reward, subs = -imitation_step(nets, optimizers, config, step, device, rank if world > 1 else -1), []
+        else:
+            reward, subs = _allocator_step(nets, optimizers, config, step, device, rank if world > 1 else -1)
+        if phase == "III" and subs:  # Phase III, lines 34-36
             seed = int(np.random.default_rng([config.seed, step, 1] + ([rank] if world > 1 else [])).integers(2**62))
             generator = torch.Generator(device).manual_seed(seed)
             router_pomo_step(trained_router, optimizers["router"], subs, config.num_augmentations,
@@ -279,8 +351,7 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
         if improved:
             save_checkpoint(out_dir / BEST, state)
         save_checkpoint(out_dir / LATEST, state)
-        phase = "II" if step <= config.phase2_steps else "III"
-        row = {"step": step, "phase": phase, "lam": f"{config.lam(step - 1):.4f}",
+        row = {"step": step, "phase": config.phase(step - 1), "lam": f"{config.lam(step - 1):.4f}",
                "train_reward": f"{train_reward:.6f}", "val_reward": "" if val is None else f"{val:.6f}",
                "wall_s": f"{now:.1f}"}  # fmt: skip
         _log(out_dir, step, row)
@@ -307,7 +378,7 @@ def export_cact(run_dir: str | Path, allocator_weights: str | Path, router_weigh
         raise ValueError("which must be 'best' or 'latest'.")
     run_dir = Path(run_dir)
     saved = load_checkpoint(run_dir / (BEST if which == "best" else LATEST))
-    config = CactTrainConfig.from_dict(saved.config)
+    config = CactTrainConfig.from_dict(CactTrainConfig().to_dict() | saved.config)  # older runs: new fields default
     allocator = AllocatorPolicy(config.allocator)
     allocator.load_state_dict(saved.model["allocator"])
     written = {"allocator": save_allocator_weights(allocator, allocator_weights)}

@@ -85,6 +85,11 @@ class CactTrainConfig:
     router_weights
         Phase I's router (``uavplan train router`` + export). ``""``: a fresh,
         randomly initialised router (smoke tests only).
+    phase0_steps
+        Optimiser steps of an imitation warm start before Phase II (not in the
+        paper; 0 skips it): the allocator learns the allocation of a classical
+        teacher (K-Means candidates, kept where the router serves them) by
+        cross-entropy (:func:`.cact.imitation_step`).
     phase2_steps, phase3_steps
         Optimiser steps of Phase II (lines 15-30) and Phase III (lines 32-37);
         lambda anneals over the Phase II steps.
@@ -113,6 +118,7 @@ class CactTrainConfig:
     allocator: PolicyConfig = field(default_factory=PolicyConfig)
     data: MissionConfig = field(default_factory=MissionConfig)
     router_weights: str = "weights/router.pt"
+    phase0_steps: int = 0
     phase2_steps: int = 1000
     phase3_steps: int = 500
     batch_size: int = 32
@@ -137,8 +143,8 @@ class CactTrainConfig:
         for name in ("batch_size", "router_batch_size", "val_size", "val_every", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be positive.")
-        if self.phase2_steps < 0 or self.phase3_steps < 0 or self.phase2_steps + self.phase3_steps < 1:
-            raise ValueError("phase2_steps and phase3_steps must be >= 0 and not both 0.")
+        if min(self.phase0_steps, self.phase2_steps, self.phase3_steps) < 0 or self.steps < 1:
+            raise ValueError("phase0_steps, phase2_steps and phase3_steps must be >= 0 and not all 0.")
         if not 1 <= self.num_augmentations <= 8:
             raise ValueError("num_augmentations must lie in 1..8.")
         if not (self.lr > 0 and self.router_lr > 0 and self.max_grad_norm > 0):
@@ -152,12 +158,19 @@ class CactTrainConfig:
 
     @property
     def steps(self) -> int:
-        """Steps of Phases II and III together."""
-        return self.phase2_steps + self.phase3_steps
+        """Steps of all phases together."""
+        return self.phase0_steps + self.phase2_steps + self.phase3_steps
+
+    def phase(self, step: int) -> str:
+        """``"0"`` (imitation), ``"II"`` or ``"III"``: the phase of step ``step`` (0-based)."""
+        if step < self.phase0_steps:
+            return "0"
+        return "II" if step < self.phase0_steps + self.phase2_steps else "III"
 
     def lam(self, step: int) -> float:
-        """lambda of step ``step`` (0-based): Algorithm 1 line 16 over Phase II, then 1 (Phase III)."""
-        if not self.curriculum or step >= self.phase2_steps:
+        """lambda of step ``step`` (0-based): Algorithm 1 line 16 over Phase II, else 1 (Phases 0 and III)."""
+        step -= self.phase0_steps
+        if not self.curriculum or not 0 <= step < self.phase2_steps:
             return 1.0
         span = max(self.phase2_steps - 1, 1)
         return self.lambda_end + 0.5 * (self.lambda_start - self.lambda_end) * (1 + math.cos(math.pi * step / span))
