@@ -82,15 +82,17 @@ def _validation_missions(data, size: int, seed: int) -> list:
 
 
 def cact_run_config(base, *, steps: int, batch_size: int, router_weights: str | None, device: str):
-    """``base`` (a ``CactTrainConfig``) cut to ``steps`` (Phases II + III, split in ``base``'s ratio)
+    """``base`` (a ``CactTrainConfig``) cut to ``steps`` (Phases 0, II and III, split in ``base``'s ratio)
     and ``batch_size``, starting from ``router_weights`` (None: ``base``'s own, relative to the checkout)."""
-    phase3 = round(steps * base.phase3_steps / base.steps)
+    phase0 = round(steps * base.phase0_steps / base.steps)
+    phase3 = min(round(steps * base.phase3_steps / base.steps), steps - phase0)
     if router_weights is None and base.router_weights:  # "" stays "": a fresh router (smoke configs)
         own = Path(base.router_weights)
         router_weights = str(own if own.is_absolute() else _ROOT / own)
     return dataclasses.replace(
         base,
-        phase2_steps=steps - phase3,
+        phase0_steps=phase0,
+        phase2_steps=steps - phase0 - phase3,
         phase3_steps=phase3,
         batch_size=batch_size,
         router_weights=router_weights or "",
