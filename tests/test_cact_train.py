@@ -25,7 +25,7 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 SMOKE = CONFIGS / "cact_smoke.json"
 
 
-@pytest.mark.parametrize("name", ["cact.json", "cact_smoke.json"])
+@pytest.mark.parametrize("name", sorted(p.name for p in CONFIGS.glob("cact*.json")))
 def test_config_files_map_one_to_one_onto_the_dataclass(name):
     """Each shipped config loads, keeps 128 / 3 layers / 8 heads and lambda 1.4 -> 1.0, and round-trips."""
     raw = json.loads((CONFIGS / name).read_text())
