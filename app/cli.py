@@ -174,6 +174,20 @@ def _cmd_plot(args) -> None:
     print(f"wrote {args.output}")
 
 
+def _cmd_curves(args) -> None:
+    from models.plot import plot_training_curves
+
+    labels = _names(args.labels) if args.labels else [Path(run).name for run in args.runs]
+    if len(labels) != len(args.runs):
+        raise CliError(f"--labels names {len(labels)} runs, but {len(args.runs)} are given.")
+    for run in args.runs:
+        log = Path(run) if Path(run).suffix == ".csv" else Path(run) / "log.csv"
+        if not log.is_file():
+            raise CliError(f"{log}: no such training log.")
+    plot_training_curves(dict(zip(labels, args.runs, strict=True)), args.output)
+    print(f"wrote {args.output}")
+
+
 def _cmd_train(args) -> None:
     config = args.config or f"configs/{args.model}.json"
     out = args.out or f"out/{args.model}_run"
@@ -317,6 +331,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--instance", required=True, help="the instance the plan is for")
     p.add_argument("-o", "--output", default="routes.png", help="PNG path (default routes.png)")
     p.set_defaults(func=_cmd_plot)
+
+    p = sub.add_parser("curves", help="plot validation curves of training runs as PNG (the paper's Figure 9)")
+    p.add_argument("runs", nargs="+", help="run folders (or their log.csv)")
+    p.add_argument("--labels", help="comma-separated legend labels, one per run (default: folder names)")
+    p.add_argument("-o", "--output", default="curves.png", help="PNG path (default curves.png)")
+    p.set_defaults(func=_cmd_curves)
 
     p = sub.add_parser(
         "train", help="train a learned model (router: Transformer routing policy, POMO; cact: allocator, C-ACT)"

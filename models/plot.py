@@ -117,3 +117,41 @@ def plot_plan(instance: Instance, plan: Plan, path, title: str | None = None) ->
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False, borderaxespad=0.0)
     fig.tight_layout()
     fig.savefig(Path(path), format="png")
+
+
+def plot_training_curves(runs: dict[str, Path | str], path, title: str = "C-ACT validation curves") -> None:
+    """Validation reward against step for several training runs (the paper's Figure 9), as a PNG.
+
+    Parameters
+    ----------
+    runs
+        ``label -> run folder`` (or its ``log.csv``); rows without a validation value are skipped,
+        and the phase of each row (if logged) marks where Phase III starts.
+    path
+        The PNG to write.
+    title
+        Figure title.
+    """
+    import csv
+
+    fig = Figure(figsize=(7.5, 4.5), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    for label, run in runs.items():
+        log = Path(run) if Path(run).suffix == ".csv" else Path(run) / "log.csv"
+        with log.open(newline="") as handle:
+            rows = [r for r in csv.DictReader(handle) if r.get("val_reward")]
+        if not rows:
+            raise ValueError(f"{log}: no validation rows.")
+        steps = [int(r["step"]) for r in rows]
+        (line,) = ax.plot(steps, [float(r["val_reward"]) for r in rows], marker=".", linewidth=1.2, label=label)
+        phase3 = [int(r["step"]) for r in rows if r.get("phase") == "III"]
+        if phase3:
+            ax.axvline(phase3[0], color=line.get_color(), linestyle=":", linewidth=0.8)
+    ax.set_xlabel("training step")
+    ax.set_ylabel("validation reward (J / largest prize, greedy)")
+    ax.set_title(title + " (dotted: Phase III starts)", fontsize=10)
+    ax.grid(True, linewidth=0.3, alpha=0.5)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(Path(path), format="png")

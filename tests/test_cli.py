@@ -72,8 +72,11 @@ def test_plot_draws_a_png(generated, tmp_path):
         (["solve", str(BAD / "ChaoPointShort.txt")], "point line 2 needs 'x y score'"),
         (["solve", "does-not-exist.json"], "cannot read"),
         (["solve", str(BAD / "FleetEmpty.json"), "--planner", "nope"], "fleet: expected a non-empty list"),
+        (["curves", "no-such-run"], "no-such-run/log.csv: no such training log"),
+        (["curves", str(BAD), "--labels", "a,b"], "--labels names 2 runs, but 1 are given"),
+        (["bench", "--planners", "mcts+trans:sims=4", "--count", "1"], "bad planner option 'sims=4'"),
     ],
-    ids=["negative-prize", "chao-short-line", "missing-file", "empty-fleet"],
+    ids=["negative-prize", "chao-short-line", "missing-file", "empty-fleet", "no-log", "labels", "planner-option"],
 )
 def test_bad_input_is_one_line_and_exit_2(capsys, argv, message):
     """Bad input ends with one `uavplan: error:` line naming the problem, exit status 2, no traceback."""

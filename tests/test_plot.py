@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from models.generate import GeneratorConfig, generate
 from models.io import read_chao
@@ -39,3 +40,18 @@ def test_plot_chao_instance_with_separate_start_and_end(tmp_path, chao_dir):
     instance = read_chao(chao_dir / "instances" / "p1.2.b.txt")
     plot_plan(instance, Plan.empty(instance, "empty"), tmp_path / "p1.png")
     assert_png(tmp_path / "p1.png")
+
+
+def test_training_curves_png_from_run_logs(tmp_path):
+    """Two logs give one PNG; a log without validation rows is refused by name."""
+    from models.plot import plot_training_curves
+
+    header = "step,phase,lam,train_reward,val_reward,wall_s\n"
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "log.csv").write_text(header + "10,II,1.2,1,2.0,1\n20,III,1.0,1,3.0,2\n")
+    (tmp_path / "b.csv").write_text(header + "10,II,1.0,1,1.5,1\n15,II,1.0,1,,1\n20,III,1.0,1,2.5,2\n")
+    plot_training_curves({"curriculum": tmp_path / "a", "lambda = 1": tmp_path / "b.csv"}, tmp_path / "f.png")
+    assert_png(tmp_path / "f.png")
+    (tmp_path / "c.csv").write_text(header + "10,II,1.0,1,,1\n")
+    with pytest.raises(ValueError, match="no validation rows"):
+        plot_training_curves({"x": tmp_path / "c.csv"}, tmp_path / "g.png")
