@@ -84,3 +84,26 @@ def test_one_network_allocates_fleets_of_six_and_nine_and_batches_them(policy):
     assert max(labels.max() for labels in sampled) >= 6  # UAVs beyond the sixth are used too
     for a, b in zip(alone, together, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_capacity_slack_hands_a_full_fleet_more_candidates_but_plans_stay_feasible():
+    """10 targets of demand 0.5, one UAV of capacity 1: pressure 5, so the mask admits 5x the capacity in
+    candidates; the router then carries at most 2 of them, and the plan is feasible."""
+    from models.neural.alloc_env import capacity_pressure
+    from models.neural.alloc_planners import GreedyAllocPlanner
+    from models.problem import violations
+
+    xy = [[0.1 * i, 0.05] for i in range(10)]
+    inst = Instance([0, 0], xy, [1.0] * 10, [0.5] * 10, [1.0], [100.0])
+    assert capacity_pressure(inst) == 5.0
+    for slack, most in ((None, 2), ([5.0], 10)):
+        batch = build_alloc_batch([inst], capacity_slack=slack)
+        env, state = AllocEnv(batch), AllocEnv(batch).reset()
+        while not bool(env.done(state).all()):  # always take the UAV when the mask allows it
+            obs = env.observe(state)
+            state = env.step(state, obs, obs.mask[:, 1].long())
+        assert (env.labels(state.actions)[0] == 0).sum() == most
+    plan = GreedyAllocPlanner().solve(inst, 5.0, 0)
+    assert not violations(inst, plan) and sum(len(r) for r in plan.routes) <= 2
+    with pytest.raises(ValueError, match="one factor >= 1 per mission"):
+        build_alloc_batch([inst], capacity_slack=[0.5])

@@ -61,7 +61,16 @@ import torch
 
 from ..problem import Instance
 
-__all__ = ["VIRTUAL", "AllocBatch", "AllocEnv", "AllocState", "Observation", "build_alloc_batch", "target_order"]
+__all__ = [
+    "VIRTUAL",
+    "AllocBatch",
+    "AllocEnv",
+    "AllocState",
+    "Observation",
+    "build_alloc_batch",
+    "capacity_pressure",
+    "target_order",
+]
 
 #: Action index of the virtual agent (task rejection, Eq. (22)).
 VIRTUAL = 0
@@ -114,12 +123,28 @@ class AllocBatch:
                                 for f in fields(self)})  # fmt: skip
 
 
-def build_alloc_batch(instances: Sequence[Instance], lam: float = 1.0) -> AllocBatch:
-    """Normalise and pad missions (see the module docstring); ``lam`` scales capacity and range (Eq. (35))."""
+def capacity_pressure(instance: Instance) -> float:
+    """Total demand over the fleet's total capacity (0 when a capacity is unbounded)."""
+    total = float(instance.capacity.sum())
+    return float(instance.demand.sum()) / total if np.isfinite(total) and total > 0 else 0.0
+
+
+def build_alloc_batch(
+    instances: Sequence[Instance], lam: float = 1.0, capacity_slack: Sequence[float] | None = None
+) -> AllocBatch:
+    """Normalise and pad missions (see the module docstring); ``lam`` scales capacity and range (Eq. (35)).
+
+    ``capacity_slack`` (one factor >= 1 per mission) further scales the capacities the mask sees, so
+    that each UAV is handed more candidates than it can carry and its router picks among them
+    (see :func:`candidate_slack`).
+    """
     if not instances:
         raise ValueError("a batch needs at least one mission.")
     if not lam > 0:
         raise ValueError("lam must be positive.")
+    slack = [1.0] * len(instances) if capacity_slack is None else list(capacity_slack)
+    if len(slack) != len(instances) or not all(f >= 1 for f in slack):
+        raise ValueError("capacity_slack needs one factor >= 1 per mission.")
     b = len(instances)
     k_max = max(i.num_uavs for i in instances)
     n_max = max(i.num_targets for i in instances)
@@ -142,7 +167,7 @@ def build_alloc_batch(instances: Sequence[Instance], lam: float = 1.0) -> AllocB
         prize[row, 2 * k_max : 2 * k_max + m] = inst.prize / (top if top > 0 else 1.0)
         demand[row, 2 * k_max : 2 * k_max + m] = inst.demand / q_ref
         valid[row, slots] = True
-        capacity[row, :k] = lam * inst.capacity / q_ref
+        capacity[row, :k] = lam * slack[row] * inst.capacity / q_ref
         range_[row, :k] = lam * inst.range / scale
         uav_valid[row, :k] = True
         order[row, :m] = 2 * k_max + target_order(inst)

@@ -17,7 +17,7 @@ import torch
 
 from ..planners.base import Deadline, feasible_routes
 from ..problem import Instance, Plan
-from .alloc_env import AllocEnv, build_alloc_batch
+from .alloc_env import AllocEnv, build_alloc_batch, capacity_pressure
 from .alloc_reward import AllocationScorer, routed_objectives
 from .allocator import AllocatorPolicy, allocation_rollout, load_allocator
 from .decode import Greedy
@@ -39,6 +39,7 @@ class _Learned:
     router_weights: str | Path | None = None
     device: str = "auto"
     num_threads: int = 0
+    capacity_slack: bool = True
 
     def _policies(self) -> tuple[AllocatorPolicy, RoutingPolicy]:
         """Both networks (raises FileNotFoundError naming a missing weights file)."""
@@ -63,6 +64,10 @@ class GreedyAllocPlanner(_Learned):
         Weights files; ``None``: ``weights/allocator.pt`` and the router's ``DEFAULT_WEIGHTS``.
     device, num_threads
         Torch device (``auto``, ``cpu``, ``cuda``) and intra-op threads (0: leave as is).
+    capacity_slack
+        Hand each UAV candidates beyond its capacity when the fleet cannot carry every target:
+        the allocator's mask sees the capacities times total demand / total capacity (if above 1),
+        and the router picks what each UAV carries (every route is still feasible).
     """
 
     name: str = "greedy+trans"
@@ -74,7 +79,8 @@ class GreedyAllocPlanner(_Learned):
         allocator, router = self._policies()
         if instance.num_targets == 0:
             return Plan.empty(instance, self.name, deadline.elapsed())
-        batch = build_alloc_batch([instance]).to(next(allocator.parameters()).device)
+        slack = [max(1.0, capacity_pressure(instance))] if self.capacity_slack else None
+        batch = build_alloc_batch([instance], capacity_slack=slack).to(next(allocator.parameters()).device)
         result = allocation_rollout(allocator, batch, Greedy())
         return self._plan(instance, AllocEnv(batch).labels(result.state.actions)[0], router, deadline)
 
@@ -85,7 +91,7 @@ class MCTSPlanner(_Learned):
 
     Parameters
     ----------
-    name, pomo, allocator_weights, router_weights, device, num_threads
+    name, pomo, allocator_weights, router_weights, device, num_threads, capacity_slack
         As :class:`GreedyAllocPlanner`.
     simulations, c_puct, tau, leaf_batch
         Search parameters (:class:`~models.neural.mcts.MCTSConfig`; defaults 80, 1.0, 0, 8).
@@ -108,7 +114,10 @@ class MCTSPlanner(_Learned):
     value_pomo: bool = False
 
     def __post_init__(self) -> None:
-        MCTSConfig(self.simulations, self.c_puct, self.tau, self.leaf_batch)  # validates
+        self._config()  # validates
+
+    def _config(self) -> MCTSConfig:
+        return MCTSConfig(self.simulations, self.c_puct, self.tau, self.leaf_batch, capacity_slack=self.capacity_slack)
 
     def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
         """A feasible plan within about ``time_limit`` seconds."""
@@ -116,7 +125,7 @@ class MCTSPlanner(_Learned):
         allocator, router = self._policies()
         if instance.num_targets == 0:
             return Plan.empty(instance, self.name, deadline.elapsed())
-        config = MCTSConfig(self.simulations, self.c_puct, self.tau, self.leaf_batch)
+        config = self._config()
         search_deadline = Deadline(max(time_limit * _SEARCH_SHARE - deadline.elapsed(), 1e-3))
         scorer = AllocationScorer(instance, router, pomo=self.value_pomo)
         result = search_allocation(instance, allocator, scorer, config, search_deadline, np.random.default_rng(seed))

@@ -39,7 +39,7 @@ import torch
 
 from ..planners.base import Deadline
 from ..problem import Instance
-from .alloc_env import VIRTUAL, AllocEnv, AllocState, build_alloc_batch
+from .alloc_env import VIRTUAL, AllocEnv, AllocState, build_alloc_batch, capacity_pressure
 from .alloc_reward import AllocationScorer
 from .allocator import AllocatorPolicy, allocation_rollout
 from .decode import Greedy
@@ -63,6 +63,10 @@ class MCTSConfig:
         Leaves evaluated per batched allocator rollout and routing call.
     keep_best
         Return the best allocation any simulation evaluated when it beats the committed one.
+    capacity_slack
+        Let the allocator's mask see every capacity times the mission's capacity pressure
+        (total demand / total capacity, when above 1), so that each UAV gets candidates and the
+        router picks what it carries (:func:`.alloc_env.build_alloc_batch`).
     """
 
     simulations: int = 80
@@ -70,6 +74,7 @@ class MCTSConfig:
     tau: float = 0.0
     leaf_batch: int = 8
     keep_best: bool = True
+    capacity_slack: bool = False
 
     def __post_init__(self) -> None:
         if self.simulations < 1 or self.leaf_batch < 1:
@@ -112,7 +117,8 @@ class _Search:
     def __init__(self, instance: Instance, policy: AllocatorPolicy, scorer: AllocationScorer, config: MCTSConfig):
         self.policy, self.scorer, self.config = policy, scorer, config
         self.n = instance.num_targets
-        self.batch = build_alloc_batch([instance]).to(next(policy.parameters()).device)
+        slack = [max(1.0, capacity_pressure(instance))] if config.capacity_slack else None
+        self.batch = build_alloc_batch([instance], capacity_slack=slack).to(next(policy.parameters()).device)
         self.env = AllocEnv(self.batch)
         self.encoded = policy.encode(self.batch)
         self.vmin, self.vmax = np.inf, -np.inf
