@@ -102,3 +102,17 @@ def test_invalid_search_options_are_rejected():
         MCTSPlanner(simulations=0)
     with pytest.raises(ValueError, match="c_puct and tau must be >= 0"):
         MCTSConfig(tau=-1.0)
+
+
+def test_without_the_virtual_agent_the_search_rejects_only_what_no_uav_can_take(nets):
+    """Ample capacity and range: every UAV can take every target, so the ablation's search rejects none."""
+    allocator, router, _ = nets
+    mission = generate(GeneratorConfig(num_targets=15, num_uavs=3, capacity=(100, 100), range=(1000, 1000)),
+                       np.random.default_rng(3))  # fmt: skip
+    config = MCTSConfig(simulations=8, virtual_agent=False)
+    result = search_allocation(mission, allocator, AllocationScorer(mission, router), config, Deadline(60.0),
+                               np.random.default_rng(0))  # fmt: skip
+    assert (result.labels >= 0).all()
+    assert {get_planner(n).name for n in ("mcts+trans-nocurr", "mcts+trans-nova")} == {
+        "mcts+trans-nocurr", "mcts+trans-nova"}  # fmt: skip
+    assert get_planner("mcts+trans-nova").virtual_agent is False

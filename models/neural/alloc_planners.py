@@ -40,6 +40,7 @@ class _Learned:
     device: str = "auto"
     num_threads: int = 0
     capacity_slack: bool = True
+    virtual_agent: bool = True
 
     def _policies(self) -> tuple[AllocatorPolicy, RoutingPolicy]:
         """Both networks (raises FileNotFoundError naming a missing weights file)."""
@@ -68,6 +69,8 @@ class GreedyAllocPlanner(_Learned):
         Hand each UAV candidates beyond its capacity when the fleet cannot carry every target:
         the allocator's mask sees the capacities times total demand / total capacity (if above 1),
         and the router picks what each UAV carries (every route is still feasible).
+    virtual_agent
+        ``False``: the virtual agent only where no UAV is feasible (for an allocator trained so).
     """
 
     name: str = "greedy+trans"
@@ -81,7 +84,7 @@ class GreedyAllocPlanner(_Learned):
             return Plan.empty(instance, self.name, deadline.elapsed())
         slack = [max(1.0, capacity_pressure(instance))] if self.capacity_slack else None
         batch = build_alloc_batch([instance], capacity_slack=slack).to(next(allocator.parameters()).device)
-        result = allocation_rollout(allocator, batch, Greedy())
+        result = allocation_rollout(allocator, batch, Greedy(), virtual_agent=self.virtual_agent)
         return self._plan(instance, AllocEnv(batch).labels(result.state.actions)[0], router, deadline)
 
 
@@ -91,7 +94,7 @@ class MCTSPlanner(_Learned):
 
     Parameters
     ----------
-    name, pomo, allocator_weights, router_weights, device, num_threads, capacity_slack
+    name, pomo, allocator_weights, router_weights, device, num_threads, capacity_slack, virtual_agent
         As :class:`GreedyAllocPlanner`.
     simulations, c_puct, tau, leaf_batch
         Search parameters (:class:`~models.neural.mcts.MCTSConfig`; defaults 80, 1.0, 0, 8).
@@ -117,7 +120,10 @@ class MCTSPlanner(_Learned):
         self._config()  # validates
 
     def _config(self) -> MCTSConfig:
-        return MCTSConfig(self.simulations, self.c_puct, self.tau, self.leaf_batch, capacity_slack=self.capacity_slack)
+        return MCTSConfig(
+            self.simulations, self.c_puct, self.tau, self.leaf_batch,
+            capacity_slack=self.capacity_slack, virtual_agent=self.virtual_agent,
+        )  # fmt: skip
 
     def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
         """A feasible plan within about ``time_limit`` seconds."""

@@ -67,6 +67,8 @@ class MCTSConfig:
         Let the allocator's mask see every capacity times the mission's capacity pressure
         (total demand / total capacity, when above 1), so that each UAV gets candidates and the
         router picks what it carries (:func:`.alloc_env.build_alloc_batch`).
+    virtual_agent
+        ``False``: the virtual agent only where no UAV is feasible (the no-virtual-agent ablation).
     """
 
     simulations: int = 80
@@ -75,6 +77,7 @@ class MCTSConfig:
     leaf_batch: int = 8
     keep_best: bool = True
     capacity_slack: bool = False
+    virtual_agent: bool = True
 
     def __post_init__(self) -> None:
         if self.simulations < 1 or self.leaf_batch < 1:
@@ -119,7 +122,7 @@ class _Search:
         self.n = instance.num_targets
         slack = [max(1.0, capacity_pressure(instance))] if config.capacity_slack else None
         self.batch = build_alloc_batch([instance], capacity_slack=slack).to(next(policy.parameters()).device)
-        self.env = AllocEnv(self.batch)
+        self.env = AllocEnv(self.batch, config.virtual_agent)
         self.encoded = policy.encode(self.batch)
         self.vmin, self.vmax = np.inf, -np.inf
         self.best: tuple[float, np.ndarray] = (-np.inf, np.zeros(0, dtype=np.int64))
@@ -135,7 +138,9 @@ class _Search:
         """New nodes for ``states`` (# [M] rows): priors, greedy completion and its routed J, batched."""
         m = states.step.shape[0]
         batch = self.batch.expand(m)
-        result = allocation_rollout(self.policy, batch, Greedy(), states, self.encoded.expand(m))
+        result = allocation_rollout(
+            self.policy, batch, Greedy(), states, self.encoded.expand(m), self.config.virtual_agent
+        )
         priors = result.first_log_probs.exp().cpu().numpy().astype(float)  # [M, A]
         actions = result.state.actions.cpu().numpy()  # [M, N_max]
         values, _ = self.scorer.score(AllocEnv(batch).labels(result.state.actions))
@@ -207,7 +212,7 @@ class _Search:
         if leaves:  # 3. batched expansion and evaluation, 4. backup
             pairs = list(leaves.values())
             parents = AllocState.cat([p.state for p, _, _ in pairs])
-            env = AllocEnv(self.batch.expand(len(pairs)))
+            env = AllocEnv(self.batch.expand(len(pairs)), self.config.virtual_agent)
             states = env.step(parents, env.observe(parents), torch.tensor([a for _, a, _ in pairs]))
             for (parent, a, paths), child in zip(pairs, self.expand(states), strict=True):
                 parent.children[a] = child

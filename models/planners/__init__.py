@@ -125,6 +125,17 @@ def _learned(allocation: str, pomo: bool, name: str) -> Planner:
     return planner_cls(name=name, pomo=pomo)
 
 
+def _ablation(name: str, weights: str, **options) -> Planner:
+    """``mcts+trans`` with an allocator of the ablation (weights in ``weights/``)."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "weights" / weights
+    return replace(_learned("mcts", True, name), allocator_weights=path, **options)
+
+
 register("greedy+trans", lambda: _learned("greedy", True, "greedy+trans"))
+register("mcts+trans-nocurr", lambda: _ablation("mcts+trans-nocurr", "allocator_nocurr.pt"))
+register("mcts+trans-nova", lambda: _ablation("mcts+trans-nova", "allocator_nova.pt", virtual_agent=False))
 register("mcts+trans", lambda: _learned("mcts", True, "mcts+trans"))
 register("mcts+trans-greedy", lambda: _learned("mcts", False, "mcts+trans-greedy"))
