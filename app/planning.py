@@ -26,7 +26,19 @@ __all__ = [
     "choose_planner",
     "plan_mission",
     "planner_time_limit",
+    "served_planners",
 ]
+
+#: Registered planners the service does not run: the research ablations, tied to their own weights files.
+_NOT_SERVED = ("mcts+trans-nocurr", "mcts+trans-nova")
+
+
+def served_planners() -> list[str]:
+    """The planner names a mission may ask for."""
+    from models.planners import planner_names
+
+    return [name for name in planner_names() if name not in _NOT_SERVED]
+
 
 #: The best planner measured so far at every size of docs/benchmarks.md.
 DEFAULT_PLANNER = "pyvrp"

@@ -185,6 +185,11 @@ BAD_INPUTS = {
         "at most 10 UAVs are allowed, got 11",
     ),
     "unknown_planner": (lambda b: b.update(planner="magic"), ["body", "planner"], "unknown planner 'magic'"),
+    "ablation_planner": (
+        lambda b: b.update(planner="mcts+trans-nova"),
+        ["body", "planner"],
+        "unknown planner 'mcts+trans-nova'",
+    ),
     "unknown_field": (lambda b: b.update(colour="red"), ["body", "colour"], "Extra inputs are not permitted"),
     "missing_depot": (lambda b: b.pop("depot"), ["body", "depot"], "Field required"),
 }

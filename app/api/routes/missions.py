@@ -34,7 +34,7 @@ def _public(mission, result, with_request: bool = False) -> MissionPublic:
 
 def _check_limits(body: MissionCreate, settings) -> None:
     """Counts and budget over the configured limits: 422 like any other validation error."""
-    from models.planners import planner_names
+    from ...planning import served_planners
 
     errors = []
     if len(body.targets) > settings.max_targets:
@@ -45,8 +45,9 @@ def _check_limits(body: MissionCreate, settings) -> None:
         errors.append((("body", "fleet"), f"at most {settings.max_uavs} UAVs are allowed, got {len(body.fleet)}"))
     if body.time_budget_s > settings.max_time_budget_s:
         errors.append((("body", "time_budget_s"), f"at most {settings.max_time_budget_s:g} s is allowed"))
-    if body.planner is not None and body.planner not in planner_names():
-        errors.append((("body", "planner"), f"unknown planner '{body.planner}' (known: {', '.join(planner_names())})"))
+    if body.planner is not None and body.planner not in served_planners():
+        known = ", ".join(served_planners())
+        errors.append((("body", "planner"), f"unknown planner '{body.planner}' (known: {known})"))
     if errors:
         raise RequestValidationError(
             [{"type": "value_error", "loc": loc, "msg": msg, "input": None} for loc, msg in errors]
