@@ -143,3 +143,25 @@ def test_teacher_forcing_replays_allowed_actions_and_rejects_forbidden_ones():
     with torch.no_grad():
         result = allocation_rollout(policy, batch, Teacher(torch.tensor([[wanted[t] for t in order]])))
     assert AllocEnv(batch).labels(result.state.actions)[0].tolist() == [-1, 0]
+
+
+def test_validation_allocates_as_the_run_trains_with_or_without_the_virtual_agent():
+    """validate(..., virtual_agent=False) scores the allocation made without the virtual agent."""
+    import numpy as np
+
+    from models.generate import GeneratorConfig, generate
+    from models.neural.alloc_reward import routed_objectives
+    from models.neural.cact import validate
+    from models.neural.config import PolicyConfig
+    from models.neural.decode import Greedy
+    from models.neural.policy import RoutingPolicy
+
+    torch.manual_seed(0)
+    allocator, router = AllocatorPolicy(PolicyConfig()).eval(), RoutingPolicy(PolicyConfig()).eval()
+    missions = [generate(GeneratorConfig(num_targets=12, num_uavs=3), np.random.default_rng(s)) for s in range(3)]
+    batch = build_alloc_batch(missions)
+    with torch.no_grad():
+        labels = AllocEnv(batch).labels(allocator(batch, Greedy(), False).state.actions)
+        values, _ = routed_objectives(missions, labels, router)
+    expected = float(np.mean(values / np.array([m.prize.max() for m in missions])))
+    assert validate(allocator, router, missions, "cpu", virtual_agent=False) == pytest.approx(expected)

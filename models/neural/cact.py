@@ -210,11 +210,13 @@ def _allocator_step(
 
 
 @torch.inference_mode()
-def validate(allocator: AllocatorPolicy, router: RoutingPolicy, missions: list[Instance], device) -> float:
-    """Mean scaled J of the greedy allocations (lambda = 1) routed greedily."""
+def validate(
+    allocator: AllocatorPolicy, router: RoutingPolicy, missions: list[Instance], device, virtual_agent: bool = True
+) -> float:
+    """Mean scaled J of the greedy allocations (lambda = 1, with or without the virtual agent) routed greedily."""
     allocator.eval()
     batch = build_alloc_batch(missions).to(device)
-    labels = AllocEnv(batch).labels(allocator(batch, Greedy()).state.actions)
+    labels = AllocEnv(batch).labels(allocator(batch, Greedy(), virtual_agent).state.actions)
     values, _ = routed_objectives(missions, labels, router)
     allocator.train()
     return float(_scaled(values, missions).mean())
@@ -335,7 +337,10 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
             continue
         train_reward = mean_over_ranks(float(np.mean(rewards)), device, world)
         rewards = []
-        val = validate(allocator, nets["router"], val_missions, device) if validating and rank == 0 else None
+        validating_here = validating and rank == 0
+        val = (
+            validate(allocator, nets["router"], val_missions, device, config.virtual_agent) if validating_here else None
+        )
         improved = _broadcast_flag(val is not None and val > best_val, device, world)
         if improved:  # line 29: the baseline copies an improved allocator (on every process)
             best_val = val if val is not None else best_val
