@@ -26,9 +26,10 @@ Targets are decided in sweep order: by the polar angle of the target around
 the fleet's mean start base (from -pi, counter-clockwise; ties by distance,
 then index). Consecutive decisions are spatial neighbours, so the estimated
 tours grow sector by sector like the petals of the sweep heuristic (Gillett
-and Miller, 1974). With the cheapest-insertion policy of the benchmark
-script in docs/benchmarks.md this order gave 75.3 / 105.3 / 99.2 against
-64.6 / 97.9 / 91.6 for decreasing prize/demand at N = 80 / 200 / 300. The
+and Miller, 1974). With a cheapest-insertion policy in place of the network
+(``scripts/allocation_order.py``, 5 missions per size, K = 6) this order gave
+J = 75.2 / 106.1 / 99.9 at N = 80 / 200 / 300, against 64.7 / 98.3 / 93.4 for
+decreasing prize/demand and 53.8 / 81.1 / 88.6 for nearest-first. The
 order depends only on the instance, so it is the same at training, greedy
 and MCTS time.
 
