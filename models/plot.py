@@ -140,14 +140,15 @@ def plot_training_curves(runs: dict[str, Path | str], path, title: str = "C-ACT 
     for label, run in runs.items():
         log = Path(run) if Path(run).suffix == ".csv" else Path(run) / "log.csv"
         with log.open(newline="") as handle:
-            rows = [r for r in csv.DictReader(handle) if r.get("val_reward")]
+            every = list(csv.DictReader(handle))
+        rows = [r for r in every if r.get("val_reward")]
         if not rows:
             raise ValueError(f"{log}: no validation rows.")
         steps = [int(r["step"]) for r in rows]
         (line,) = ax.plot(steps, [float(r["val_reward"]) for r in rows], marker=".", linewidth=1.2, label=label)
-        phase3 = [int(r["step"]) for r in rows if r.get("phase") == "III"]
-        if phase3:
-            ax.axvline(phase3[0], color=line.get_color(), linestyle=":", linewidth=0.8)
+        if any(r.get("phase") == "III" for r in every):  # the last logged step before Phase III
+            start = max((int(r["step"]) for r in every if r.get("phase") != "III"), default=0)
+            ax.axvline(start, color=line.get_color(), linestyle=":", linewidth=0.8)
     ax.set_xlabel("training step")
     ax.set_ylabel("validation reward (J / largest prize, greedy)")
     ax.set_title(title + " (dotted: Phase III starts)", fontsize=10)
