@@ -10,7 +10,9 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
+import os
 import re
+import sys
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -143,6 +145,15 @@ def _solve_one(
     )
 
 
+def _one_thread() -> None:
+    """Pool worker start-up: one BLAS / OpenMP / torch thread per worker, so ``jobs`` workers use ``jobs``
+    cores (several multi-threaded torch workers on the same cores slow each other down many times over)."""
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[name] = "1"
+    if "torch" in sys.modules:  # inherited from the parent by fork
+        sys.modules["torch"].set_num_threads(1)
+
+
 def run(
     planner_names: Sequence[str],
     instances: Sequence[Instance],
@@ -174,7 +185,7 @@ def run(
         Processes to run in parallel; 1 runs in this process. Each task is
         one (planner, instance) pair. Parallel runs share the CPUs, so their
         wall times are comparable with each other only when ``jobs`` does not
-        exceed the free cores.
+        exceed the free cores; each worker runs one BLAS / torch thread.
     progress
         Show a tqdm progress bar.
     planner_factory
@@ -217,7 +228,7 @@ def run(
                 results[index] = _solve_one(*task)
                 bar.update()
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            with ProcessPoolExecutor(max_workers=jobs, initializer=_one_thread) as pool:
                 futures = {pool.submit(_solve_one, *task): index for index, task in enumerate(tasks)}
                 for future in as_completed(futures):
                     results[futures[future]] = future.result()

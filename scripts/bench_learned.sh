@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The learned planners' benchmarks of docs/benchmarks.md, one after the other (about 35 minutes on
+# The learned planners' benchmarks of docs/benchmarks.md, one after the other (about 30 minutes on
 # 2 cores): the router on K = 1, the K = 6 table, K = 9 zero-shot, the MCTS simulation-count sweep
 # and the N = 300 ablation. Run on a quiet machine: the time-limited planners share the cores.
 #
@@ -26,7 +26,7 @@ for step in "${steps[@]}"; do
     k9) bench learned_k9 --planners mcts+trans@10,pyvrp@10,greedy+trans,kmeans+trans --sizes 80,100,200,300 \
         --uavs 9 --count 10 --time-limit 3 --pairs mcts+trans:kmeans+trans,mcts+trans:pyvrp ;;
     sweep) bench mcts_sweep --planners mcts+trans:simulations=10,mcts+trans:simulations=40,mcts+trans,mcts+trans:simulations=160,mcts+trans:value_pomo=true \
-        --sizes 100,300 --uavs 6 --count 5 --time-limit 30 --pairs mcts+trans:mcts+trans:value_pomo=true ;;
+        --sizes 100,300 --uavs 6 --count 4 --time-limit 30 --pairs mcts+trans:mcts+trans:value_pomo=true ;;
     ablation) bench ablation_n300 --planners mcts+trans,mcts+trans-nocurr,mcts+trans-nova,mcts+trans-greedy,mcts+trans:capacity_slack=false,greedy+trans \
         --sizes 300 --uavs 6 --count 10 --time-limit 10 \
         --pairs mcts+trans:mcts+trans-nocurr,mcts+trans:mcts+trans-nova,mcts+trans:mcts+trans-greedy,mcts+trans:mcts+trans:capacity_slack=false ;;
