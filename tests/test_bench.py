@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 
 import pytest
@@ -273,3 +274,19 @@ def test_chao_notes_prize_above_bks_and_missing_bks():
     markdown, _ = chao_table(chao_records(), {"p1.2.a": 0.0, "p1.2.b": 15.0, "p2.3.c": 20.0})
     assert "p1.2.b: Y prize 16 > BKS 15 (feasible)" in markdown
     assert "no BKS for 1 instance(s), left out of the means: p9.9.z" in markdown
+
+
+def test_pool_workers_run_one_thread(monkeypatch):
+    """The pool initializer pins BLAS/OpenMP and torch to one thread (restored afterwards)."""
+    import torch
+
+    from models.bench import _one_thread
+
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        monkeypatch.delenv(name, raising=False)
+    before = torch.get_num_threads()
+    try:
+        _one_thread()
+        assert torch.get_num_threads() == 1 and os.environ["OMP_NUM_THREADS"] == "1"
+    finally:
+        torch.set_num_threads(before)
