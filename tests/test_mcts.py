@@ -116,3 +116,17 @@ def test_without_the_virtual_agent_the_search_rejects_only_what_no_uav_can_take(
     assert {get_planner(n).name for n in ("mcts+trans-nocurr", "mcts+trans-nova")} == {
         "mcts+trans-nocurr", "mcts+trans-nova"}  # fmt: skip
     assert get_planner("mcts+trans-nova").virtual_agent is False
+
+
+def test_without_time_for_pomo_the_plan_keeps_the_searchs_routes(nets, monkeypatch):
+    """When POMO-8 looks too slow for the time left, no final routing runs and the plan is still feasible."""
+    from models.neural import alloc_planners
+
+    def no_final_routing(*args, **kwargs):
+        raise AssertionError("the final POMO-8 routing should not run")
+
+    monkeypatch.setattr(alloc_planners, "_POMO_COST", 1e12)
+    monkeypatch.setattr(alloc_planners, "routed_objectives", no_final_routing)
+    mission = _mission(30, 3)
+    plan = _planner(nets).solve(mission, 1.0, seed=0)
+    assert violations(mission, plan) == [] and plan.wall_s < 1.3

@@ -29,6 +29,9 @@ __all__ = ["GreedyAllocPlanner", "MCTSPlanner"]
 
 #: Share of the time limit the search may spend; the rest is for the final (POMO) routing.
 _SEARCH_SHARE = 0.85
+#: POMO-8 routing of a sub-problem, in greedy routings of one (8 rollouts, batched): the estimate
+#: :class:`MCTSPlanner` checks against the time left before its final POMO-8 routing.
+_POMO_COST = 8.0
 
 
 @dataclass(frozen=True)
@@ -104,7 +107,10 @@ class MCTSPlanner(_Learned):
     Notes
     -----
     The search uses 85 % of ``time_limit``; leaves are routed greedily
-    (Eq. (31)) unless ``value_pomo``, the final plan with POMO-8 unless ``pomo=False``. The same
+    (Eq. (31)) unless ``value_pomo``, the final plan with POMO-8 unless ``pomo=False``
+    (or ``value_pomo``: the search's routes are POMO-8 already). When the time left looks
+    too short for POMO-8 (8 greedy routings per UAV at the search's measured speed), the
+    plan keeps the search's greedy routes, so the limit holds on a slow or busy machine. The same
     seed gives the same plan when the search finishes its simulations before
     the clock stops it.
     """
@@ -135,5 +141,12 @@ class MCTSPlanner(_Learned):
         search_deadline = Deadline(max(time_limit * _SEARCH_SHARE - deadline.elapsed(), 1e-3))
         scorer = AllocationScorer(instance, router, pomo=self.value_pomo)
         result = search_allocation(instance, allocator, scorer, config, search_deadline, np.random.default_rng(seed))
+        uavs = len(np.unique(result.labels[result.labels >= 0]))
+        per_route = scorer.seconds / max(scorer.routed, 1)  # one leaf sub-problem, as the search routed it
+        if self.value_pomo or not self.pomo or deadline.left() < _POMO_COST * uavs * per_route:
+            # The search's own routes (cached): POMO-8 already, greedy wanted, or no time left for POMO-8.
+            with torch.inference_mode():
+                _, plans = scorer.score([result.labels])
+            return Plan(feasible_routes(instance, plans[0]), self.name, deadline.elapsed())
         with torch.inference_mode():
             return self._plan(instance, result.labels, router, deadline)

@@ -12,6 +12,7 @@ leaves which share a UAV's targets route them once.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -83,6 +84,7 @@ class AllocationScorer:
         self.pomo = pomo
         self.cache: dict[tuple[int, frozenset[int]], tuple[int, ...]] = {}
         self.routed = 0  # sub-problems actually routed (cache misses)
+        self.seconds = 0.0  # wall time spent routing them
 
     def score(self, labels: Sequence[np.ndarray]) -> tuple[np.ndarray, list[tuple[tuple[int, ...], ...]]]:
         """J of each allocation and its routes; only sub-problems not in the cache are routed (one call)."""
@@ -95,8 +97,10 @@ class AllocationScorer:
                     missing[(k, key)] = targets
         if missing:
             subs = [Subproblem(inst, k, t) for (k, _), t in missing.items()]
+            tic = time.perf_counter()
             for job, r in zip(missing, route_subproblems(subs, self.policy, self.pomo), strict=True):
                 self.cache[job] = r.route
+            self.seconds += time.perf_counter() - tic
             self.routed += len(missing)
         plans, values = [], []
         for jobs in keyed:
