@@ -69,6 +69,7 @@ __all__ = [
     "AllocState",
     "Observation",
     "build_alloc_batch",
+    "candidate_slack",
     "capacity_pressure",
     "target_order",
 ]
@@ -128,6 +129,11 @@ def capacity_pressure(instance: Instance) -> float:
     """Total demand over the fleet's total capacity (0 when a capacity is unbounded)."""
     total = float(instance.capacity.sum())
     return float(instance.demand.sum()) / total if np.isfinite(total) and total > 0 else 0.0
+
+
+def candidate_slack(instance: Instance) -> float:
+    """The capacity factor of the learned planners' slack: the capacity pressure, at least 1."""
+    return max(1.0, capacity_pressure(instance))
 
 
 def build_alloc_batch(
@@ -232,8 +238,6 @@ class AllocEnv:
         self.batch = batch
         self.virtual_agent = virtual_agent
         self.rows = torch.arange(batch.size, device=batch.xy.device)  # [batch]
-        k = batch.max_uavs
-        self.ends = batch.xy[:, k : 2 * k]  # [batch, K_max, 2]
 
     def reset(self) -> AllocState:
         """Every UAV at its start base with its (lambda-scaled) capacity and range; no target decided."""
@@ -242,7 +246,7 @@ class AllocEnv:
         tour = torch.zeros(b.size, k, b.max_steps + 2, dtype=torch.long, device=dev)
         tour[:, :, 0] = torch.arange(k, device=dev)
         tour[:, :, 1] = k + torch.arange(k, device=dev)
-        direct = torch.linalg.vector_norm(b.xy[:, :k] - self.ends, dim=-1)  # [batch, K_max] c(start_k, end_k)
+        direct = b.dist[:, torch.arange(k), k + torch.arange(k)]  # [batch, K_max] c(start_k, end_k)
         return AllocState(
             step=torch.zeros(b.size, dtype=torch.long, device=dev),
             position=torch.arange(k, device=dev).expand(b.size, k).clone(),

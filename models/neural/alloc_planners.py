@@ -17,7 +17,7 @@ import torch
 
 from ..planners.base import Deadline, feasible_routes
 from ..problem import Instance, Plan
-from .alloc_env import AllocEnv, build_alloc_batch, capacity_pressure
+from .alloc_env import AllocEnv, build_alloc_batch, candidate_slack
 from .alloc_reward import AllocationScorer, routed_objectives
 from .allocator import AllocatorPolicy, allocation_rollout, load_allocator
 from .decode import Greedy
@@ -85,7 +85,7 @@ class GreedyAllocPlanner(_Learned):
         allocator, router = self._policies()
         if instance.num_targets == 0:
             return Plan.empty(instance, self.name, deadline.elapsed())
-        slack = [max(1.0, capacity_pressure(instance))] if self.capacity_slack else None
+        slack = [candidate_slack(instance)] if self.capacity_slack else None
         batch = build_alloc_batch([instance], capacity_slack=slack).to(next(allocator.parameters()).device)
         result = allocation_rollout(allocator, batch, Greedy(), virtual_agent=self.virtual_agent)
         return self._plan(instance, AllocEnv(batch).labels(result.state.actions)[0], router, deadline)

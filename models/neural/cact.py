@@ -42,7 +42,6 @@ import csv
 import hashlib
 import json
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,7 +75,7 @@ from .config import PolicyConfig
 from .decode import Greedy, Sampling
 from .features import Subproblem, build_batch, normalise
 from .policy import RoutingPolicy
-from .train import mean_over_ranks, resolve_device
+from .train import mean_over_ranks, start_process
 
 __all__ = ["CACT_LOG_COLUMNS", "CactResult", "export_cact", "router_pomo_step", "train_cact", "validate"]
 
@@ -271,15 +270,7 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
     progress
         Show a tqdm progress bar.
     """
-    world, rank = int(os.environ.get("WORLD_SIZE", "1")), int(os.environ.get("RANK", "0"))
-    device = resolve_device(config.device, int(os.environ.get("LOCAL_RANK", "0")))
-    owns_group = world > 1 and not dist.is_initialized()
-    if device.type == "cuda":
-        torch.cuda.set_device(device)
-    if owns_group:
-        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
-    if config.num_threads:
-        torch.set_num_threads(config.num_threads)
+    world, rank, device, owns_group = start_process(config.device, config.num_threads)
     out_dir = Path(out_dir)
     if rank == 0:
         out_dir.mkdir(parents=True, exist_ok=True)

@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..generate import DISTRIBUTIONS, GeneratorConfig, generate
 from ..problem import Instance
-from .config import DEVICES, PolicyConfig, _build, _check_keys, _check_range
+from .config import DEVICES, PolicyConfig, _check_range, build_nested
 
 __all__ = ["CactTrainConfig", "MissionConfig", "load_cact_config"]
 
@@ -182,11 +182,7 @@ class CactTrainConfig:
     @classmethod
     def from_dict(cls, raw: dict) -> CactTrainConfig:
         """The config from its JSON form; unknown or missing keys raise ``ValueError``."""
-        raw = dict(raw)
-        allocator = _build(PolicyConfig, raw.pop("allocator", None), "allocator")
-        data = _build(MissionConfig, raw.pop("data", None), "data")
-        _check_keys(raw, {f.name for f in fields(cls)} - {"allocator", "data"}, "config")
-        return cls(allocator=allocator, data=data, **raw)
+        return build_nested(cls, raw, {"allocator": PolicyConfig, "data": MissionConfig})
 
 
 def load_cact_config(path: str | Path) -> CactTrainConfig:

@@ -205,12 +205,16 @@ class RouterTrainConfig:
     @classmethod
     def from_dict(cls, raw: dict) -> RouterTrainConfig:
         """The config from its JSON form; unknown or missing keys raise ``ValueError``."""
-        raw = dict(raw)
-        policy = _build(PolicyConfig, raw.pop("policy", None), "policy")
-        data = _build(SubproblemConfig, raw.pop("data", None), "data")
-        top = {f.name for f in fields(cls)} - {"policy", "data"}
-        _check_keys(raw, top, "config")
-        return cls(policy=policy, data=data, **raw)
+        return build_nested(cls, raw, {"policy": PolicyConfig, "data": SubproblemConfig})
+
+
+def build_nested(cls, raw: dict, parts: dict):
+    """``cls`` from its JSON form: the ``parts`` (name -> dataclass) built from nested objects, the
+    remaining fields from the top level; unknown or missing keys raise ``ValueError``."""
+    raw = dict(raw)
+    nested = {name: _build(part, raw.pop(name, None), name) for name, part in parts.items()}
+    _check_keys(raw, {f.name for f in fields(cls)} - set(parts), "config")
+    return cls(**nested, **raw)
 
 
 def _check_keys(raw: dict, known: set[str], where: str) -> None:

@@ -39,7 +39,7 @@ import torch
 
 from ..planners.base import Deadline
 from ..problem import Instance
-from .alloc_env import VIRTUAL, AllocEnv, AllocState, build_alloc_batch, capacity_pressure
+from .alloc_env import VIRTUAL, AllocEnv, AllocState, build_alloc_batch, candidate_slack
 from .alloc_reward import AllocationScorer
 from .allocator import AllocatorPolicy, allocation_rollout
 from .decode import Greedy
@@ -120,7 +120,7 @@ class _Search:
     def __init__(self, instance: Instance, policy: AllocatorPolicy, scorer: AllocationScorer, config: MCTSConfig):
         self.policy, self.scorer, self.config = policy, scorer, config
         self.n = instance.num_targets
-        slack = [max(1.0, capacity_pressure(instance))] if config.capacity_slack else None
+        slack = [candidate_slack(instance)] if config.capacity_slack else None
         self.batch = build_alloc_batch([instance], capacity_slack=slack).to(next(policy.parameters()).device)
         self.env = AllocEnv(self.batch, config.virtual_agent)
         self.encoded = policy.encode(self.batch)

@@ -42,7 +42,7 @@ from .features import SubproblemBatch, build_batch, normalise
 from .policy import RoutingPolicy
 from .subproblems import draw_subproblems, validation_set
 
-__all__ = ["TrainResult", "evaluate_greedy", "mean_over_ranks", "resolve_device", "train_router"]
+__all__ = ["TrainResult", "evaluate_greedy", "mean_over_ranks", "resolve_device", "start_process", "train_router"]
 
 #: Config fields a resumed run may change (everything else must match the checkpoint).
 _RESUMABLE_CHANGES = frozenset({"steps", "val_every", "checkpoint_every", "num_threads"})
@@ -130,6 +130,21 @@ def _append_log(out_dir: Path, row: dict) -> None:
         csv.DictWriter(handle, LOG_COLUMNS).writerow(row)
 
 
+def start_process(device_name: str, num_threads: int) -> tuple[int, int, torch.device, bool]:
+    """This training process under torchrun (or alone): world size, rank, device, and whether it opened
+    the process group (gloo on CPU, nccl on CUDA) and so must close it; sets the torch threads."""
+    world, rank = int(os.environ.get("WORLD_SIZE", "1")), int(os.environ.get("RANK", "0"))
+    device = resolve_device(device_name, int(os.environ.get("LOCAL_RANK", "0")))
+    owns_group = world > 1 and not dist.is_initialized()
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
+    if owns_group:
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    if num_threads:
+        torch.set_num_threads(num_threads)
+    return world, rank, device, owns_group
+
+
 def mean_over_ranks(value: float, device, world: int) -> float:
     """The mean of ``value`` over the processes of a data-parallel run (``value`` itself for one)."""
     if world == 1:
@@ -155,15 +170,7 @@ def train_router(
     progress
         Show a tqdm progress bar (process 0 only).
     """
-    world, rank = int(os.environ.get("WORLD_SIZE", "1")), int(os.environ.get("RANK", "0"))
-    device = resolve_device(config.device, int(os.environ.get("LOCAL_RANK", "0")))
-    owns_group = world > 1 and not dist.is_initialized()
-    if device.type == "cuda":
-        torch.cuda.set_device(device)
-    if owns_group:
-        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
-    if config.num_threads:
-        torch.set_num_threads(config.num_threads)
+    world, rank, device, owns_group = start_process(config.device, config.num_threads)
     out_dir = Path(out_dir)
     if rank == 0:
         out_dir.mkdir(parents=True, exist_ok=True)
