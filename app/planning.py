@@ -29,8 +29,9 @@ __all__ = [
     "served_planners",
 ]
 
-#: Registered planners the service does not run: the research ablations, tied to their own weights files.
-_NOT_SERVED = ("mcts+trans-nocurr", "mcts+trans-nova")
+#: Registered planners the service does not run: the research ablations, tied to their own weights
+#: files, and the learned allocator's heuristic reference.
+_NOT_SERVED = ("mcts+trans-nocurr", "mcts+trans-nova", "insertion+trans")
 
 
 def served_planners() -> list[str]:

@@ -18,7 +18,7 @@ import torch
 
 from models.generate import GeneratorConfig, generate_set
 from models.neural import alloc_env
-from models.neural.alloc_env import AllocEnv, build_alloc_batch
+from models.neural.alloc_env import AllocEnv, build_alloc_batch, insertion_actions
 from models.neural.alloc_reward import routed_objectives
 from models.neural.router import load_policy
 from models.planners import get_planner
@@ -43,15 +43,7 @@ ORDERS = {"sweep": alloc_env.target_order, "prize/demand": ratio_order, "nearest
 def cheapest_insertion(instances):
     """Labels of the cheapest-insertion policy in the environment's current order."""
     batch = build_alloc_batch(instances)
-    env = AllocEnv(batch)
-    state = env.reset()
-    while not bool(env.done(state).all()):
-        obs = env.observe(state)
-        fits = obs.mask[:, 1:]
-        cost = torch.where(fits, obs.detour, torch.inf)
-        action = torch.where(fits.any(1), cost.argmin(1) + 1, 0)
-        state = env.step(state, obs, action)
-    return env.labels(state.actions)
+    return AllocEnv(batch).labels(insertion_actions(batch))
 
 
 def main() -> None:

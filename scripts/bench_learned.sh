@@ -20,16 +20,16 @@ for step in "${steps[@]}"; do
     case $step in
     k1) bench router_k1 --planners kmeans+trans,kmeans+trans-greedy,kmeans+ortools@1,pyvrp@2 --sizes 20,40,60 \
         --uavs 1 --count 20 --time-limit 1 --pairs kmeans+trans:pyvrp,kmeans+trans:kmeans+ortools ;;
-    k6) bench learned_k6 --planners mcts+trans@10,pyvrp@10,greedy+trans,kmeans+trans,random+trans,kmeans+alns \
+    k6) bench learned_k6 --planners mcts+trans@10,pyvrp@10,greedy+trans,insertion+trans,kmeans+trans,random+trans,kmeans+alns \
         --sizes 80,100,200,300 --uavs 6 --count 10 --time-limit 3 \
-        --pairs mcts+trans:kmeans+trans,mcts+trans:random+trans,mcts+trans:greedy+trans,mcts+trans:pyvrp,kmeans+trans:kmeans+alns ;;
-    k9) bench learned_k9 --planners mcts+trans@10,pyvrp@10,greedy+trans,kmeans+trans --sizes 80,100,200,300 \
+        --pairs mcts+trans:kmeans+trans,mcts+trans:random+trans,mcts+trans:greedy+trans,mcts+trans:insertion+trans,mcts+trans:pyvrp,kmeans+trans:kmeans+alns ;;
+    k9) bench learned_k9 --planners mcts+trans@10,pyvrp@10,greedy+trans,insertion+trans,kmeans+trans --sizes 80,100,200,300 \
         --uavs 9 --count 10 --time-limit 3 --pairs mcts+trans:kmeans+trans,mcts+trans:pyvrp ;;
     sweep) bench mcts_sweep --planners mcts+trans:simulations=10,mcts+trans:simulations=40,mcts+trans,mcts+trans:simulations=160,mcts+trans:value_pomo=true \
         --sizes 100,300 --uavs 6 --count 4 --time-limit 30 --pairs mcts+trans:mcts+trans:value_pomo=true ;;
-    ablation) bench ablation_n300 --planners mcts+trans,mcts+trans-nocurr,mcts+trans-nova,mcts+trans-greedy,mcts+trans:capacity_slack=false,greedy+trans \
+    ablation) bench ablation_n300 --planners mcts+trans,mcts+trans-nocurr,mcts+trans-nova,mcts+trans-greedy,mcts+trans:range_slack=false,mcts+trans:capacity_slack=false:range_slack=false,greedy+trans \
         --sizes 300 --uavs 6 --count 10 --time-limit 10 \
-        --pairs mcts+trans:mcts+trans-nocurr,mcts+trans:mcts+trans-nova,mcts+trans:mcts+trans-greedy,mcts+trans:mcts+trans:capacity_slack=false ;;
+        --pairs mcts+trans:mcts+trans-nocurr,mcts+trans:mcts+trans-nova,mcts+trans:mcts+trans-greedy,mcts+trans:mcts+trans:range_slack=false,mcts+trans:mcts+trans:capacity_slack=false:range_slack=false ;;
     *) echo "unknown step '$step' (k1 k6 k9 sweep ablation)" >&2; exit 2 ;;
     esac
 done

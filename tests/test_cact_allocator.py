@@ -107,3 +107,63 @@ def test_capacity_slack_hands_a_full_fleet_more_candidates_but_plans_stay_feasib
     assert not violations(inst, plan) and sum(len(r) for r in plan.routes) <= 2
     with pytest.raises(ValueError, match="one factor >= 1 per mission"):
         build_alloc_batch([inst], capacity_slack=[0.5])
+
+
+def test_range_slack_lets_the_candidate_tour_run_past_the_range_and_the_router_keeps_the_plan_feasible():
+    """Ten targets on a line from the base, demand 0.5 each, one UAV of capacity 1 and range 1: the
+    candidate tour out and back may reach x = 0.5 (5 targets) with the capacity slack alone, every
+    target with the range scaled by the pressure too (5); the routed plan flies at most range 1."""
+    from models.neural.alloc_env import build_candidate_batch
+    from models.neural.alloc_planners import GreedyAllocPlanner
+    from models.problem import evaluate, violations
+
+    inst = Instance([0, 0], [[0.1 * i, 0.0] for i in range(1, 11)], [1.0] * 10, [0.5] * 10, [1.0], [1.0])
+    for range_slack, most in ((False, 5), (True, 10)):
+        batch = build_candidate_batch([inst], range_=range_slack)
+        env, state = AllocEnv(batch), AllocEnv(batch).reset()
+        while not bool(env.done(state).all()):
+            obs = env.observe(state)
+            state = env.step(state, obs, obs.mask[:, 1].long())
+        assert (env.labels(state.actions)[0] == 0).sum() == most
+    plan = GreedyAllocPlanner().solve(inst, 5.0, 0)
+    assert not violations(inst, plan) and evaluate(inst, plan).distance <= 1.0 + 1e-9
+
+
+def test_insertion_policy_takes_only_allowed_actions_and_the_cheapest_insertion():
+    """The no-network policy: every action is allowed by the mask of its step, and a UAV action is the
+    feasible UAV with the smallest detour."""
+    from models.neural.alloc_env import build_candidate_batch, insertion_actions
+
+    sizes = ((30, 3), (60, 5))
+    missions = [generate(GeneratorConfig(num_targets=n, num_uavs=k), np.random.default_rng(n)) for n, k in sizes]
+    batch = build_candidate_batch(missions)
+    actions = insertion_actions(batch)
+    env, state = AllocEnv(batch), AllocEnv(batch).reset()
+    for t in range(batch.max_steps):
+        obs = env.observe(state)
+        act = actions[:, t]
+        live = obs.live
+        assert bool(obs.mask[live, act[live]].all())
+        detour = torch.where(obs.mask[:, 1:], obs.detour, torch.inf)
+        uav = live & (act > 0)
+        np.testing.assert_allclose(detour[uav, act[uav] - 1], detour[uav].min(1).values)
+        assert not bool((live & (act == 0) & obs.mask[:, 1:].any(1)).any())  # VA only where no UAV fits
+        state = env.step(state, obs, act)
+
+
+def test_insertion_planner_routes_the_insertion_allocation_feasibly():
+    """``insertion+trans`` serves only targets its cheapest-insertion allocation gave the UAV, feasibly,
+    and the same plan every time."""
+    from models.neural.alloc_env import build_candidate_batch, insertion_actions
+    from models.planners import get_planner
+    from models.problem import violations
+
+    mission = generate(GeneratorConfig(num_targets=120, num_uavs=4), np.random.default_rng(7))
+    batch = build_candidate_batch([mission])
+    labels = AllocEnv(batch).labels(insertion_actions(batch))[0]
+    planner = get_planner("insertion+trans")
+    plan = planner.solve(mission, 10.0, 0)
+    assert planner.name == "insertion+trans" and not violations(mission, plan)
+    for k, route in enumerate(plan.routes):
+        assert (labels[list(route)] == k).all()
+    assert plan.routes == planner.solve(mission, 10.0, 1).routes

@@ -42,6 +42,7 @@ def test_config_files_map_one_to_one_onto_the_dataclass(name):
         ("MissingAllocator", lambda raw: {k: v for k, v in raw.items() if k != "allocator"}, "'allocator' object"),
         ("LambdaBelowOne", lambda raw: raw | {"lambda_end": 0.9}, "1 <= lambda_end <= lambda_start"),
         ("NoSteps", lambda raw: raw | {"phase2_steps": 0, "phase3_steps": 0}, "not all 0"),
+        ("BadTeacher", lambda raw: raw | {"teacher": "oracle"}, "teacher must be one of kmeans, insertion"),
         ("FleetEmpty", lambda raw: raw | {"data": raw["data"] | {"num_uavs": [0, 3]}}, "num_uavs must be a range"),
     ],
 )
@@ -165,3 +166,30 @@ def test_validation_allocates_as_the_run_trains_with_or_without_the_virtual_agen
         values, _ = routed_objectives(missions, labels, router)
     expected = float(np.mean(values / np.array([m.prize.max() for m in missions])))
     assert validate(allocator, router, missions, "cpu", virtual_agent=False) == pytest.approx(expected)
+
+
+def test_fine_tuning_starts_from_the_given_allocator_and_checks_its_architecture(tmp_path):
+    """init_allocator: one imitation step (insertion teacher, candidate slack) at lr 1e-12 leaves the
+    given weights in place; a file of another architecture is refused by name."""
+    from models.neural.allocator import save_allocator_weights
+    from models.neural.config import PolicyConfig
+
+    smoke = load_cact_config(SMOKE)
+    torch.manual_seed(123)
+    start = AllocatorPolicy(smoke.allocator)
+    save_allocator_weights(start, tmp_path / "start.pt")
+    config = replace(smoke, init_allocator=str(tmp_path / "start.pt"), candidate_slack=True, teacher="insertion",
+                     phase0_steps=1, phase2_steps=0, phase3_steps=0, lr=1e-12)  # fmt: skip
+    result = train_cact(config, tmp_path / "run", progress=False)
+    for name, tensor in start.state_dict().items():
+        torch.testing.assert_close(result.allocator.state_dict()[name].cpu(), tensor, rtol=0, atol=1e-9)
+    digest = hashlib.sha256((tmp_path / "start.pt").read_bytes()).hexdigest()
+    manifest = json.loads(export_cact(tmp_path / "run", tmp_path / "w" / "allocator.pt", which="latest").read_text())
+    assert manifest["init_allocator"] == {"path": str(tmp_path / "start.pt"), "sha256": digest}
+    fresh = train_cact(replace(config, init_allocator=""), tmp_path / "fresh", progress=False)
+    assert not torch.allclose(fresh.allocator.virtual.cpu(), start.virtual)
+    save_allocator_weights(AllocatorPolicy(PolicyConfig(d_model=64, d_ff=128)), tmp_path / "small.pt")
+    with pytest.raises(ValueError, match="another architecture"):
+        train_cact(replace(config, init_allocator=str(tmp_path / "small.pt")), tmp_path / "bad", progress=False)
+    with pytest.raises(FileNotFoundError, match="init_allocator weights not found"):
+        train_cact(replace(config, init_allocator=str(tmp_path / "none.pt")), tmp_path / "bad", progress=False)

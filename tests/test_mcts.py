@@ -128,5 +128,36 @@ def test_without_time_for_pomo_the_plan_keeps_the_searchs_routes(nets, monkeypat
     monkeypatch.setattr(alloc_planners, "_POMO_COST", 1e12)
     monkeypatch.setattr(alloc_planners, "routed_objectives", no_final_routing)
     mission = _mission(30, 3)
-    plan = _planner(nets).solve(mission, 1.0, seed=0)
+    plan = _planner(nets, value_pomo=False).solve(mission, 1.0, seed=0)
     assert violations(mission, plan) == [] and plan.wall_s < 1.3
+
+
+def test_by_default_leaves_are_valued_by_pomo_and_the_plan_is_the_searchs_own(nets, monkeypatch):
+    """value_pomo (default): the scorer routes with POMO-8 and no final routing runs; the plan is at
+    least as good as ``greedy+trans`` (the root's greedy completion, valued the same way, is one of the
+    allocations the search keeps the best of). With pomo=False the leaves are routed greedily."""
+    from models.neural.alloc_planners import GreedyAllocPlanner
+    from models.neural import alloc_planners
+    from models.problem import evaluate
+
+    def no_final_routing(*args, **kwargs):
+        raise AssertionError("no final routing should run")
+
+    monkeypatch.setattr(alloc_planners, "routed_objectives", no_final_routing)
+    seen = []
+    original = alloc_planners.AllocationScorer
+
+    class Recording(original):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            seen.append(self)
+
+    monkeypatch.setattr(alloc_planners, "AllocationScorer", Recording)
+    mission = _mission(20, 3)
+    plan = _planner(nets, simulations=4).solve(mission, 20.0, seed=0)
+    assert violations(mission, plan) == [] and seen[-1].pomo is True
+    assert _planner(nets, simulations=4, pomo=False).solve(mission, 20.0, 0) and seen[-1].pomo is False
+    monkeypatch.undo()
+    _, _, (allocator, router) = nets
+    greedy = GreedyAllocPlanner(allocator_weights=allocator, router_weights=router, device="cpu")
+    assert evaluate(mission, plan).objective >= evaluate(mission, greedy.solve(mission, 20.0, 0)).objective - 1e-9

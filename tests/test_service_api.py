@@ -190,6 +190,11 @@ BAD_INPUTS = {
         ["body", "planner"],
         "unknown planner 'mcts+trans-nova'",
     ),
+    "reference_planner": (
+        lambda b: b.update(planner="insertion+trans"),
+        ["body", "planner"],
+        "unknown planner 'insertion+trans'",
+    ),
     "unknown_field": (lambda b: b.update(colour="red"), ["body", "colour"], "Extra inputs are not permitted"),
     "missing_depot": (lambda b: b.pop("depot"), ["body", "depot"], "Field required"),
 }

@@ -42,8 +42,22 @@ mask of Eq. (21) admits target i when its cheapest insertion fits
 ``c(start_k, i) + c(i, end_k) <= L_k``; later the paper appends i to the path
 in assignment order, which overestimates the tour so much (the targets of
 one UAV are not visited in the order they are decided) that most targets
-went to the virtual agent. Both estimates are lengths of real tours, so every
-UAV's assignment always has a feasible route (the estimated tour itself).
+went to the virtual agent. Both estimates are lengths of real tours, so without
+slack every UAV's assignment has a feasible route (the estimated tour itself).
+
+Candidate slack
+---------------
+When the fleet cannot carry every target (capacity pressure, total demand over
+total capacity, above 1) the learned planners scale every capacity *and*
+range by the pressure (:func:`build_candidate_batch`): each UAV is handed
+about pressure times the targets it can serve, in a tour about as much longer
+than it can fly, and its router picks what it serves (the router's masks use
+the true capacity and range). With capacity alone the range test cut each
+UAV's candidates back to about what it carries (greedy insertion policy, 10
+missions of seed 2026, K = 6: J = 113.7 / 120.6 at N = 200 / 300 with capacity
+slack only, 124.1 / 132.4 with both; ``kmeans+trans-greedy`` 123.1 / 133.2).
+Under slack the state looks like that of a fleet at pressure 1, the regime of
+small missions.
 
 Tensor layout of an :class:`AllocBatch` with ``n = 2 K_max + N_max`` nodes:
 nodes 0..K_max-1 are the start bases, K_max..2K_max-1 the end bases, then the
@@ -69,8 +83,10 @@ __all__ = [
     "AllocState",
     "Observation",
     "build_alloc_batch",
+    "build_candidate_batch",
     "candidate_slack",
     "capacity_pressure",
+    "insertion_actions",
     "target_order",
 ]
 
@@ -137,21 +153,31 @@ def candidate_slack(instance: Instance) -> float:
 
 
 def build_alloc_batch(
-    instances: Sequence[Instance], lam: float = 1.0, capacity_slack: Sequence[float] | None = None
+    instances: Sequence[Instance],
+    lam: float = 1.0,
+    capacity_slack: Sequence[float] | None = None,
+    range_slack: Sequence[float] | None = None,
 ) -> AllocBatch:
     """Normalise and pad missions (see the module docstring); ``lam`` scales capacity and range (Eq. (35)).
 
-    ``capacity_slack`` (one factor >= 1 per mission) further scales the capacities the mask sees, so
-    that each UAV is handed more candidates than it can carry and its router picks among them
-    (see :func:`candidate_slack`).
+    ``capacity_slack`` and ``range_slack`` (one factor >= 1 per mission each) further scale the
+    capacities and ranges the mask and the features see, so that each UAV is handed more
+    candidates than it can carry and fly to, and its router picks among them (see
+    :func:`candidate_slack`). The range factor matters as much as the capacity one: a UAV's
+    estimated tour runs through all its candidates, about ``slack`` times more targets than its
+    route will visit.
     """
     if not instances:
         raise ValueError("a batch needs at least one mission.")
     if not lam > 0:
         raise ValueError("lam must be positive.")
-    slack = [1.0] * len(instances) if capacity_slack is None else list(capacity_slack)
-    if len(slack) != len(instances) or not all(f >= 1 for f in slack):
-        raise ValueError("capacity_slack needs one factor >= 1 per mission.")
+    factors = []
+    for name, given in (("capacity_slack", capacity_slack), ("range_slack", range_slack)):
+        values = [1.0] * len(instances) if given is None else list(given)
+        if len(values) != len(instances) or not all(f >= 1 for f in values):
+            raise ValueError(f"{name} needs one factor >= 1 per mission.")
+        factors.append(values)
+    slack, range_factor = factors
     b = len(instances)
     k_max = max(i.num_uavs for i in instances)
     n_max = max(i.num_targets for i in instances)
@@ -175,7 +201,7 @@ def build_alloc_batch(
         demand[row, 2 * k_max : 2 * k_max + m] = inst.demand / q_ref
         valid[row, slots] = True
         capacity[row, :k] = lam * slack[row] * inst.capacity / q_ref
-        range_[row, :k] = lam * inst.range / scale
+        range_[row, :k] = lam * range_factor[row] * inst.range / scale
         uav_valid[row, :k] = True
         order[row, :m] = 2 * k_max + target_order(inst)
     t = torch.from_numpy
@@ -185,6 +211,20 @@ def build_alloc_batch(
         xy_t, t(prize), t(demand), t(valid), t(capacity), t(range_), t(uav_valid), t(order),
         torch.tensor([i.num_targets for i in instances], dtype=torch.long), dist,
     )  # fmt: skip
+
+
+def build_candidate_batch(
+    instances: Sequence[Instance], lam: float = 1.0, capacity: bool = True, range_: bool = True
+) -> AllocBatch:
+    """:func:`build_alloc_batch` with the learned planners' candidate slack.
+
+    Each mission's capacities (``capacity``) and ranges (``range_``) are scaled by
+    :func:`candidate_slack` of the mission under ``lam`` (its pressure at lambda-scaled
+    capacities), so that an over-subscribed fleet still decides every target and the router
+    picks what each UAV serves. Without either flag this is ``build_alloc_batch(instances, lam)``.
+    """
+    factors = [max(1.0, capacity_pressure(inst) / lam) for inst in instances]
+    return build_alloc_batch(instances, lam, factors if capacity else None, factors if range_ else None)
 
 
 @dataclass(frozen=True)
@@ -345,3 +385,21 @@ class AllocEnv:
             labels[order[row, :m] - 2 * b.max_uavs] = acts[row, :m] - 1
             out.append(labels)
         return out
+
+
+def insertion_actions(batch: AllocBatch, virtual_agent: bool = True) -> torch.Tensor:
+    """The cheapest-insertion policy's actions (# [batch, N_max], in decision order), no network.
+
+    Each target, in the environment's order, goes to the feasible UAV whose estimated tour it
+    lengthens least (the virtual agent when none is feasible). It is the heuristic the learned
+    allocator is measured against (``scripts/allocation_order.py``) and the teacher of C-ACT's
+    optional imitation warm start.
+    """
+    env = AllocEnv(batch, virtual_agent)
+    state = env.reset()
+    while not bool(env.done(state).all()):
+        obs = env.observe(state)
+        fits = obs.mask[:, 1:]
+        cost = torch.where(fits, obs.detour, torch.inf)
+        state = env.step(state, obs, torch.where(fits.any(1), cost.argmin(1) + 1, VIRTUAL))
+    return state.actions

@@ -4,6 +4,8 @@ Both allocate with the trained allocator pi_theta and route every UAV's
 targets with the trained router pi_phi (POMO-8 by default, Eq. (28)-(29);
 one greedy rollout with ``pomo=False``). ``greedy+trans`` takes pi_theta's
 greedy allocation; ``mcts+trans`` refines it by :func:`.mcts.search_allocation`.
+``insertion+trans`` is their reference without the allocator network: the same
+environment (order, candidate slack, mask) with its cheapest-insertion policy.
 Every route is rechecked by :func:`~models.planners.base.feasible_routes`.
 """
 
@@ -17,7 +19,7 @@ import torch
 
 from ..planners.base import Deadline, feasible_routes
 from ..problem import Instance, Plan
-from .alloc_env import AllocEnv, build_alloc_batch, candidate_slack
+from .alloc_env import AllocEnv, build_candidate_batch, insertion_actions
 from .alloc_reward import AllocationScorer, routed_objectives
 from .allocator import AllocatorPolicy, allocation_rollout, load_allocator
 from .decode import Greedy
@@ -25,10 +27,11 @@ from .mcts import MCTSConfig, search_allocation
 from .policy import RoutingPolicy
 from .router import load_policy
 
-__all__ = ["GreedyAllocPlanner", "MCTSPlanner"]
+__all__ = ["GreedyAllocPlanner", "InsertionAllocPlanner", "MCTSPlanner"]
 
-#: Share of the time limit the search may spend; the rest is for the final (POMO) routing.
-_SEARCH_SHARE = 0.85
+#: Share of the time limit the search may spend when a final POMO-8 routing follows it (greedy
+#: leaf values), and when the search's own routes are the plan.
+_SEARCH_SHARE, _SEARCH_SHARE_ALONE = 0.85, 0.92
 #: POMO-8 routing of a sub-problem, in greedy routings of one (8 rollouts, batched): the estimate
 #: :class:`MCTSPlanner` checks against the time left before its final POMO-8 routing.
 _POMO_COST = 8.0
@@ -43,6 +46,7 @@ class _Learned:
     device: str = "auto"
     num_threads: int = 0
     capacity_slack: bool = True
+    range_slack: bool = True
     virtual_agent: bool = True
 
     def _policies(self) -> tuple[AllocatorPolicy, RoutingPolicy]:
@@ -68,10 +72,10 @@ class GreedyAllocPlanner(_Learned):
         Weights files; ``None``: ``weights/allocator.pt`` and the router's ``DEFAULT_WEIGHTS``.
     device, num_threads
         Torch device (``auto``, ``cpu``, ``cuda``) and intra-op threads (0: leave as is).
-    capacity_slack
-        Hand each UAV candidates beyond its capacity when the fleet cannot carry every target:
-        the allocator's mask sees the capacities times total demand / total capacity (if above 1),
-        and the router picks what each UAV carries (every route is still feasible).
+    capacity_slack, range_slack
+        Hand each UAV candidates beyond its capacity and range when the fleet cannot carry every
+        target: the allocator sees the capacities (and ranges) times total demand / total capacity
+        (if above 1), and the router picks what each UAV serves (every route is still feasible).
     virtual_agent
         ``False``: the virtual agent only where no UAV is feasible (for an allocator trained so).
     """
@@ -85,10 +89,36 @@ class GreedyAllocPlanner(_Learned):
         allocator, router = self._policies()
         if instance.num_targets == 0:
             return Plan.empty(instance, self.name, deadline.elapsed())
-        slack = [candidate_slack(instance)] if self.capacity_slack else None
-        batch = build_alloc_batch([instance], capacity_slack=slack).to(next(allocator.parameters()).device)
+        batch = build_candidate_batch([instance], capacity=self.capacity_slack, range_=self.range_slack)
+        batch = batch.to(next(allocator.parameters()).device)
         result = allocation_rollout(allocator, batch, Greedy(), virtual_agent=self.virtual_agent)
         return self._plan(instance, AllocEnv(batch).labels(result.state.actions)[0], router, deadline)
+
+
+@dataclass(frozen=True)
+class InsertionAllocPlanner(_Learned):
+    """``insertion+trans``: the allocation environment's cheapest-insertion policy, then the router.
+
+    The learned allocator's reference without a network: targets in sweep order, each to the
+    feasible UAV whose estimated tour it lengthens least (:func:`.alloc_env.insertion_actions`),
+    with the same candidate slack. Fields as :class:`GreedyAllocPlanner` (``allocator_weights``
+    is not read).
+    """
+
+    name: str = "insertion+trans"
+
+    @torch.inference_mode()
+    def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
+        """A feasible plan; deterministic, so ``seed`` is unused."""
+        deadline = Deadline(time_limit)
+        if self.num_threads:
+            torch.set_num_threads(self.num_threads)
+        router = load_policy(self.router_weights, self.device)
+        if instance.num_targets == 0:
+            return Plan.empty(instance, self.name, deadline.elapsed())
+        batch = build_candidate_batch([instance], capacity=self.capacity_slack, range_=self.range_slack)
+        labels = AllocEnv(batch).labels(insertion_actions(batch, self.virtual_agent))[0]
+        return self._plan(instance, labels, router, deadline)
 
 
 @dataclass(frozen=True)
@@ -97,22 +127,27 @@ class MCTSPlanner(_Learned):
 
     Parameters
     ----------
-    name, pomo, allocator_weights, router_weights, device, num_threads, capacity_slack, virtual_agent
+    name, pomo, allocator_weights, router_weights, device, num_threads, capacity_slack, range_slack,
+        virtual_agent
         As :class:`GreedyAllocPlanner`.
     simulations, c_puct, tau, leaf_batch
         Search parameters (:class:`~models.neural.mcts.MCTSConfig`; defaults 80, 1.0, 0, 8).
     value_pomo
-        Value leaves by POMO-8 routing instead of the router's greedy rollout (Eq. (31)).
+        Value leaves by POMO-8 routing, the routing the plan gets (default), instead of the
+        router's greedy rollout (``False``: Eq. (31) as the paper writes it). With ``pomo=False``
+        leaves and plan are routed greedily.
 
     Notes
     -----
-    The search uses 85 % of ``time_limit``; leaves are routed greedily
-    (Eq. (31)) unless ``value_pomo``, the final plan with POMO-8 unless ``pomo=False``
-    (or ``value_pomo``: the search's routes are POMO-8 already). When the time left looks
-    too short for POMO-8 (8 greedy routings per UAV at the search's measured speed), the
-    plan keeps the search's greedy routes, so the limit holds on a slow or busy machine. The same
-    seed gives the same plan when the search finishes its simulations before
-    the clock stops it.
+    With POMO-8 leaf values the search's best allocation comes with its routes, so the search
+    uses 92 % of ``time_limit`` and the plan is those routes. With greedy leaf values
+    (``value_pomo=False``) a search that picks by greedy routes keeps allocations the greedy
+    rollout happens to flatter: with the slack-trained allocator it ended below ``greedy+trans``
+    (docs/benchmarks.md, "MCTS: simulation count and value function"). Then the search uses 85 %
+    of the limit and the final plan is routed with POMO-8, unless the time left looks too short
+    for it (8 greedy routings per UAV at the search's measured speed): then the plan keeps the
+    search's greedy routes, so the limit holds on a slow or busy machine. The same seed gives the
+    same plan when the search finishes its simulations before the clock stops it.
     """
 
     name: str = "mcts+trans"
@@ -120,7 +155,7 @@ class MCTSPlanner(_Learned):
     c_puct: float = 1.0
     tau: float = 0.0
     leaf_batch: int = 8
-    value_pomo: bool = False
+    value_pomo: bool = True
 
     def __post_init__(self) -> None:
         self._config()  # validates
@@ -128,7 +163,7 @@ class MCTSPlanner(_Learned):
     def _config(self) -> MCTSConfig:
         return MCTSConfig(
             self.simulations, self.c_puct, self.tau, self.leaf_batch,
-            capacity_slack=self.capacity_slack, virtual_agent=self.virtual_agent,
+            capacity_slack=self.capacity_slack, range_slack=self.range_slack, virtual_agent=self.virtual_agent,
         )  # fmt: skip
 
     def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
@@ -138,12 +173,14 @@ class MCTSPlanner(_Learned):
         if instance.num_targets == 0:
             return Plan.empty(instance, self.name, deadline.elapsed())
         config = self._config()
-        search_deadline = Deadline(max(time_limit * _SEARCH_SHARE - deadline.elapsed(), 1e-3))
-        scorer = AllocationScorer(instance, router, pomo=self.value_pomo)
+        final_pomo = self.pomo and not self.value_pomo  # a POMO-8 routing after a greedy-valued search
+        share = _SEARCH_SHARE if final_pomo else _SEARCH_SHARE_ALONE
+        search_deadline = Deadline(max(time_limit * share - deadline.elapsed(), 1e-3))
+        scorer = AllocationScorer(instance, router, pomo=self.pomo and self.value_pomo)
         result = search_allocation(instance, allocator, scorer, config, search_deadline, np.random.default_rng(seed))
         uavs = len(np.unique(result.labels[result.labels >= 0]))
         per_route = scorer.seconds / max(scorer.routed, 1)  # one leaf sub-problem, as the search routed it
-        if self.value_pomo or not self.pomo or deadline.left() < _POMO_COST * uavs * per_route:
+        if not final_pomo or deadline.left() < _POMO_COST * uavs * per_route:
             # The search's own routes (cached): POMO-8 already, greedy wanted, or no time left for POMO-8.
             with torch.inference_mode():
                 _, plans = scorer.score([result.labels])

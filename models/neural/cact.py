@@ -4,10 +4,12 @@ Phase I (the router's POMO pre-training) is :func:`.train.train_router`; its
 exported weights are ``config.router_weights``. Then, per step s:
 
 * **Phase 0** (s < ``phase0_steps``; not in the paper, 0 steps by default):
-  an imitation warm start. The teacher allocates each mission by K-Means
-  (:class:`~models.planners.allocation.KMeansAllocator`), the frozen router
-  routes it (POMO-8), and a target's label is the UAV whose route serves it,
-  else the virtual agent. The allocator is driven through the environment
+  an imitation warm start. With ``teacher = "kmeans"`` the teacher allocates
+  each mission by K-Means (:class:`~models.planners.allocation.KMeansAllocator`),
+  the frozen router routes it (POMO-8), and a target's label is the UAV whose
+  route serves it, else the virtual agent; with ``teacher = "insertion"`` the
+  labels are the environment's own cheapest-insertion policy
+  (:func:`.alloc_env.insertion_actions`). The allocator is driven through the environment
   along those labels (teacher forcing; where the mask forbids a label the
   virtual agent stands in) and minimises the cross-entropy of the labels.
   REINFORCE alone (Phase II) learns slowly from a random start; this gives it
@@ -53,9 +55,9 @@ from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from ..problem import Instance
-from .alloc_env import AllocEnv, build_alloc_batch
+from .alloc_env import AllocEnv, build_candidate_batch, insertion_actions
 from .alloc_reward import relaxed, routed_objectives
-from .allocator import AllocatorPolicy, save_allocator_weights
+from .allocator import AllocatorPolicy, load_allocator_weights, save_allocator_weights
 from .augment import augment
 from .cact_config import CactTrainConfig
 from .checkpoint import (
@@ -77,6 +79,9 @@ from .features import Subproblem, build_batch, normalise
 from .policy import RoutingPolicy
 from .train import mean_over_ranks, start_process
 
+#: A fine-tuning run's record of the weights it started from (path and sha256), copied into the manifest.
+INIT = "init.json"
+
 __all__ = ["CACT_LOG_COLUMNS", "CactResult", "export_cact", "router_pomo_step", "train_cact", "validate"]
 
 #: Columns of a C-ACT run's ``log.csv``.
@@ -84,7 +89,7 @@ CACT_LOG_COLUMNS = ("step", "phase", "lam", "train_reward", "val_reward", "wall_
 #: The networks a checkpoint holds.
 _SAVED = ("allocator", "baseline", "router")
 #: Config fields a resumed run may change.
-_RESUMABLE_CHANGES = frozenset({"phase3_steps", "val_every", "checkpoint_every", "num_threads"})
+_RESUMABLE_CHANGES = frozenset({"phase3_steps", "val_every", "checkpoint_every", "num_threads", "init_allocator"})
 
 
 @dataclass(frozen=True)
@@ -158,15 +163,20 @@ def imitation_step(nets: dict, optimizers: dict, config: CactTrainConfig, step: 
     """One Phase 0 step: cross-entropy of the teacher's labels under teacher forcing; returns the mean loss."""
     rng = np.random.default_rng([config.seed, step] + ([rank] if rank >= 0 else []))
     missions = [config.data.draw(rng) for _ in range(config.batch_size)]
-    with torch.no_grad():
-        labels = teacher_labels(missions, nets["router"], rng)
-    batch = build_alloc_batch(missions).to(device)
-    order = batch.order.cpu().numpy() - 2 * batch.max_uavs  # [batch, N_max] target decided at step t
-    actions = np.zeros(order.shape, dtype=np.int64)
-    for row, label in enumerate(labels):
-        m = len(label)
-        actions[row, :m] = label[order[row, :m]] + 1  # -1 (virtual agent) -> action 0
-    forced = nets["trained"](batch, Teacher(torch.as_tensor(actions, device=device)), config.virtual_agent)
+    slack = config.candidate_slack
+    batch = build_candidate_batch(missions, capacity=slack, range_=slack).to(device)
+    if config.teacher == "insertion":
+        actions = insertion_actions(batch, config.virtual_agent)
+    else:
+        with torch.no_grad():
+            labels = teacher_labels(missions, nets["router"], rng)
+        order = batch.order.cpu().numpy() - 2 * batch.max_uavs  # [batch, N_max] target decided at step t
+        decided = np.zeros(order.shape, dtype=np.int64)
+        for row, label in enumerate(labels):
+            m = len(label)
+            decided[row, :m] = label[order[row, :m]] + 1  # -1 (virtual agent) -> action 0
+        actions = torch.as_tensor(decided, device=device)
+    forced = nets["trained"](batch, Teacher(actions), config.virtual_agent)
     loss = -(forced.log_prob / batch.num_steps.clamp(min=1).to(device)).mean()
     optimizers["allocator"].zero_grad(set_to_none=True)
     loss.backward()
@@ -186,7 +196,8 @@ def _allocator_step(
     rng = np.random.default_rng([config.seed, step] + ([rank] if rank >= 0 else []))
     lam = config.lam(step)
     missions = [config.data.draw(rng) for _ in range(config.batch_size)]
-    batch = build_alloc_batch(missions, lam).to(device)
+    slack = config.candidate_slack
+    batch = build_candidate_batch(missions, lam, capacity=slack, range_=slack).to(device)
     generator = torch.Generator(device).manual_seed(int(rng.integers(2**62)))
     sampled = nets["trained"](batch, Sampling(generator), config.virtual_agent)  # A* (line 19)
     with torch.no_grad():
@@ -210,11 +221,17 @@ def _allocator_step(
 
 @torch.inference_mode()
 def validate(
-    allocator: AllocatorPolicy, router: RoutingPolicy, missions: list[Instance], device, virtual_agent: bool = True
+    allocator: AllocatorPolicy,
+    router: RoutingPolicy,
+    missions: list[Instance],
+    device,
+    virtual_agent: bool = True,
+    candidate_slack: bool = False,
 ) -> float:
-    """Mean scaled J of the greedy allocations (lambda = 1, with or without the virtual agent) routed greedily."""
+    """Mean scaled J of the greedy allocations (lambda = 1, with or without the virtual agent and the
+    candidate slack) routed greedily."""
     allocator.eval()
-    batch = build_alloc_batch(missions).to(device)
+    batch = build_candidate_batch(missions, capacity=candidate_slack, range_=candidate_slack).to(device)
     labels = AllocEnv(batch).labels(allocator(batch, Greedy(), virtual_agent).state.actions)
     values, _ = routed_objectives(missions, labels, router)
     allocator.train()
@@ -228,6 +245,17 @@ def _router(config: CactTrainConfig, device) -> RoutingPolicy:
     if not path.is_file():
         raise FileNotFoundError(f"router weights not found: {path} (Phase I: `uavplan train router`, then export).")
     return load_weights(path, device).train()
+
+
+def _initial_allocator(config: CactTrainConfig, device) -> AllocatorPolicy:
+    """The weights a fine-tuning run starts from (``init_allocator``), checked against the run's architecture."""
+    path = Path(config.init_allocator)
+    if not path.is_file():
+        raise FileNotFoundError(f"init_allocator weights not found: {path}")
+    start = load_allocator_weights(path, device)
+    if start.config != config.allocator:
+        raise ValueError(f"init_allocator {path} has another architecture than the run's 'allocator'.")
+    return start
 
 
 def _broadcast_flag(flag: bool, device, world: int) -> bool:
@@ -277,6 +305,8 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
     # 1. The networks and optimisers: fresh from the seed (router from Phase I), or the latest checkpoint.
     torch.manual_seed(config.seed)
     allocator = AllocatorPolicy(config.allocator).to(device)
+    if config.init_allocator:
+        allocator.load_state_dict(_initial_allocator(config, device).state_dict())
     nets = {"allocator": allocator, "baseline": copy.deepcopy(allocator).eval(), "router": _router(config, device)}
     optimizers = {
         "allocator": torch.optim.Adam(allocator.parameters(), lr=config.lr),
@@ -303,6 +333,9 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
     if rank == 0:
         (out_dir / CONFIG).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
         _log(out_dir, step)
+        if config.init_allocator and step == 0:  # what a fine-tuning run started from, for the manifest
+            digest = hashlib.sha256(Path(config.init_allocator).read_bytes()).hexdigest()
+            (out_dir / INIT).write_text(json.dumps({"path": config.init_allocator, "sha256": digest}) + "\n")
     val_missions = [config.data.draw(np.random.default_rng([config.val_seed, i])) for i in range(config.val_size)]
     info = hardware(device, world)
     router_policy = nets["router"].config_dict()
@@ -330,7 +363,9 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
         rewards = []
         validating_here = validating and rank == 0
         val = (
-            validate(allocator, nets["router"], val_missions, device, config.virtual_agent) if validating_here else None
+            validate(allocator, nets["router"], val_missions, device, config.virtual_agent, config.candidate_slack)
+            if validating_here
+            else None
         )
         improved = _broadcast_flag(val is not None and val > best_val, device, world)
         if improved:  # line 29: the baseline copies an improved allocator (on every process)
@@ -404,6 +439,8 @@ def export_cact(run_dir: str | Path, allocator_weights: str | Path, router_weigh
             "reward": "J of Eq. (1) / largest prize; greedy allocation (lambda = 1), greedy routing",
         },
     }
+    if (run_dir / INIT).exists():
+        manifest["init_allocator"] = json.loads((run_dir / INIT).read_text())
     path = manifest_path(written["allocator"])
     path.write_text(json.dumps(manifest, indent=2) + "\n")
     return path

@@ -19,7 +19,10 @@ from ..generate import DISTRIBUTIONS, GeneratorConfig, generate
 from ..problem import Instance
 from .config import DEVICES, PolicyConfig, _check_range, build_nested
 
-__all__ = ["CactTrainConfig", "MissionConfig", "load_cact_config"]
+__all__ = ["TEACHERS", "CactTrainConfig", "MissionConfig", "load_cact_config"]
+
+#: Phase 0 teachers (:func:`.cact.imitation_step`).
+TEACHERS = ("kmeans", "insertion")
 
 
 @dataclass(frozen=True)
@@ -88,8 +91,7 @@ class CactTrainConfig:
     phase0_steps
         Optimiser steps of an imitation warm start before Phase II (not in the
         paper; 0 skips it): the allocator learns the allocation of a classical
-        teacher (K-Means candidates, kept where the router serves them) by
-        cross-entropy (:func:`.cact.imitation_step`).
+        ``teacher`` by cross-entropy (:func:`.cact.imitation_step`).
     phase2_steps, phase3_steps
         Optimiser steps of Phase II (lines 15-30) and Phase III (lines 32-37);
         lambda anneals over the Phase II steps.
@@ -107,6 +109,16 @@ class CactTrainConfig:
         ``False``: lambda = 1 throughout (the ablation).
     virtual_agent
         ``False``: the virtual agent only where no UAV is feasible (the ablation).
+    candidate_slack
+        Allocate under the learned planners' candidate slack (capacities and ranges times the
+        mission's capacity pressure when above 1, :func:`.alloc_env.build_candidate_batch`),
+        in training and validation: train as ``greedy+trans`` and ``mcts+trans`` allocate.
+    teacher
+        Phase 0's teacher: ``kmeans`` (K-Means candidates kept where the router serves them)
+        or ``insertion`` (the environment's cheapest-insertion policy).
+    init_allocator
+        Start the allocator (and its baseline) from these weights instead of the seed's
+        random ones (fine-tuning; ``""``: from scratch). Its architecture must match ``allocator``.
     val_size, val_seed, val_every
         Fixed validation missions (greedy allocation, lambda = 1) and how often (steps) they are scored.
     checkpoint_every
@@ -131,6 +143,9 @@ class CactTrainConfig:
     lambda_end: float = 1.0
     curriculum: bool = True
     virtual_agent: bool = True
+    candidate_slack: bool = False
+    init_allocator: str = ""
+    teacher: str = "kmeans"
     val_size: int = 64
     val_seed: int = 2026
     val_every: int = 50
@@ -153,6 +168,8 @@ class CactTrainConfig:
             raise ValueError("lambda_start and lambda_end must satisfy 1 <= lambda_end <= lambda_start.")
         if self.seed < 0 or self.val_seed < 0 or self.num_threads < 0:
             raise ValueError("seed, val_seed and num_threads must be >= 0.")
+        if self.teacher not in TEACHERS:
+            raise ValueError(f"teacher must be one of {', '.join(TEACHERS)}.")
         if self.device not in DEVICES:
             raise ValueError(f"device must be one of {', '.join(DEVICES)}.")
 

@@ -39,7 +39,7 @@ import torch
 
 from ..planners.base import Deadline
 from ..problem import Instance
-from .alloc_env import VIRTUAL, AllocEnv, AllocState, build_alloc_batch, candidate_slack
+from .alloc_env import VIRTUAL, AllocEnv, AllocState, build_candidate_batch
 from .alloc_reward import AllocationScorer
 from .allocator import AllocatorPolicy, allocation_rollout
 from .decode import Greedy
@@ -63,10 +63,10 @@ class MCTSConfig:
         Leaves evaluated per batched allocator rollout and routing call.
     keep_best
         Return the best allocation any simulation evaluated when it beats the committed one.
-    capacity_slack
-        Let the allocator's mask see every capacity times the mission's capacity pressure
+    capacity_slack, range_slack
+        Let the allocator see every capacity (and range) times the mission's capacity pressure
         (total demand / total capacity, when above 1), so that each UAV gets candidates and the
-        router picks what it carries (:func:`.alloc_env.build_alloc_batch`).
+        router picks what it serves (:func:`.alloc_env.build_candidate_batch`).
     virtual_agent
         ``False``: the virtual agent only where no UAV is feasible (the no-virtual-agent ablation).
     """
@@ -77,6 +77,7 @@ class MCTSConfig:
     leaf_batch: int = 8
     keep_best: bool = True
     capacity_slack: bool = False
+    range_slack: bool = False
     virtual_agent: bool = True
 
     def __post_init__(self) -> None:
@@ -120,8 +121,8 @@ class _Search:
     def __init__(self, instance: Instance, policy: AllocatorPolicy, scorer: AllocationScorer, config: MCTSConfig):
         self.policy, self.scorer, self.config = policy, scorer, config
         self.n = instance.num_targets
-        slack = [candidate_slack(instance)] if config.capacity_slack else None
-        self.batch = build_alloc_batch([instance], capacity_slack=slack).to(next(policy.parameters()).device)
+        batch = build_candidate_batch([instance], capacity=config.capacity_slack, range_=config.range_slack)
+        self.batch = batch.to(next(policy.parameters()).device)
         self.env = AllocEnv(self.batch, config.virtual_agent)
         self.encoded = policy.encode(self.batch)
         self.vmin, self.vmax = np.inf, -np.inf

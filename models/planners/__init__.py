@@ -125,6 +125,13 @@ def _learned(allocation: str, pomo: bool, name: str) -> Planner:
     return planner_cls(name=name, pomo=pomo)
 
 
+def _insertion() -> Planner:
+    """``insertion+trans``: the allocation environment's heuristic policy and the learned router."""
+    from ..neural.alloc_planners import InsertionAllocPlanner
+
+    return InsertionAllocPlanner()
+
+
 def _ablation(name: str, weights: str, **options) -> Planner:
     """``mcts+trans`` with an allocator of the ablation (weights in ``weights/``)."""
     from dataclasses import replace
@@ -135,6 +142,7 @@ def _ablation(name: str, weights: str, **options) -> Planner:
 
 
 register("greedy+trans", lambda: _learned("greedy", True, "greedy+trans"))
+register("insertion+trans", _insertion)
 register("mcts+trans-nocurr", lambda: _ablation("mcts+trans-nocurr", "allocator_nocurr.pt"))
 register("mcts+trans-nova", lambda: _ablation("mcts+trans-nova", "allocator_nova.pt", virtual_agent=False))
 register("mcts+trans", lambda: _learned("mcts", True, "mcts+trans"))
