@@ -25,8 +25,8 @@ for step in "${steps[@]}"; do
         --pairs mcts+trans:kmeans+trans,mcts+trans:random+trans,mcts+trans:greedy+trans,mcts+trans:insertion+trans,mcts+trans:pyvrp,kmeans+trans:kmeans+alns ;;
     k9) bench learned_k9 --planners mcts+trans@10,pyvrp@10,greedy+trans,insertion+trans,kmeans+trans --sizes 80,100,200,300 \
         --uavs 9 --count 10 --time-limit 3 --pairs mcts+trans:kmeans+trans,mcts+trans:pyvrp ;;
-    sweep) bench mcts_sweep --planners mcts+trans:simulations=10,mcts+trans:simulations=40,mcts+trans,mcts+trans:simulations=160,mcts+trans:value_pomo=true \
-        --sizes 100,300 --uavs 6 --count 4 --time-limit 30 --pairs mcts+trans:mcts+trans:value_pomo=true ;;
+    sweep) bench mcts_sweep --planners mcts+trans:simulations=10,mcts+trans:simulations=40,mcts+trans,mcts+trans:simulations=160,mcts+trans:value_pomo=false \
+        --sizes 100,300 --uavs 6 --count 4 --time-limit 30 --pairs mcts+trans:mcts+trans:value_pomo=false ;;
     ablation) bench ablation_n300 --planners mcts+trans,mcts+trans-nocurr,mcts+trans-nova,mcts+trans-greedy,mcts+trans:range_slack=false,mcts+trans:capacity_slack=false:range_slack=false,greedy+trans \
         --sizes 300 --uavs 6 --count 10 --time-limit 10 \
         --pairs mcts+trans:mcts+trans-nocurr,mcts+trans:mcts+trans-nova,mcts+trans:mcts+trans-greedy,mcts+trans:mcts+trans:range_slack=false,mcts+trans:mcts+trans:capacity_slack=false:range_slack=false ;;

@@ -136,8 +136,8 @@ def test_by_default_leaves_are_valued_by_pomo_and_the_plan_is_the_searchs_own(ne
     """value_pomo (default): the scorer routes with POMO-8 and no final routing runs; the plan is at
     least as good as ``greedy+trans`` (the root's greedy completion, valued the same way, is one of the
     allocations the search keeps the best of). With pomo=False the leaves are routed greedily."""
-    from models.neural.alloc_planners import GreedyAllocPlanner
     from models.neural import alloc_planners
+    from models.neural.alloc_planners import GreedyAllocPlanner
     from models.problem import evaluate
 
     def no_final_routing(*args, **kwargs):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -21,6 +23,7 @@ from models.neural.router import (
 )
 from models.neural.subproblems import validation_set
 from models.neural.train import train_router
+from models.planners import get_planner
 from models.planners.allocation import KMeansAllocator
 from models.planners.hierarchical import AllocateThenRoute
 from models.problem import Instance, Plan, violations
@@ -101,6 +104,35 @@ def test_pomo_is_never_worse_than_greedy(weights):
     alpha = subs[0].instance.alpha
     gain = [p.objective(alpha) - g.objective(alpha) for p, g in zip(pomo, greedy, strict=True)]
     assert min(gain) >= -1e-9 and max(gain) > 0
+
+
+def test_sampling_rounds_only_replace_routes_they_beat_and_stop_at_the_deadline(weights, mission):
+    """32 samples after POMO-8: every route at least as good and feasible, some better, repeatable by
+    seed; with the deadline already passed no round runs (the POMO-8 routes)."""
+    from models.planners.base import Deadline
+
+    policy = load_policy(weights, "cpu")
+    subs = validation_set(SubproblemConfig(num_targets=(10, 40)), 24, seed=5)
+    pomo = route_subproblems(subs, policy, pomo=True)
+    sampled = route_subproblems(subs, policy, pomo=True, samples=32, seed=1)
+    alpha = subs[0].instance.alpha
+    gain = [s.objective(alpha) - p.objective(alpha) for s, p in zip(sampled, pomo, strict=True)]
+    assert min(gain) >= -1e-9 and max(gain) > 0
+    assert all(not violations(s.instance, _plan_of(s, r.route)) for s, r in zip(subs, sampled, strict=True))
+    assert _routes(route_subproblems(subs, policy, pomo=True, samples=32, seed=1)) == _routes(sampled)
+    expired = Deadline(1e-9)
+    assert _routes(route_subproblems(subs, policy, pomo=True, samples=32, deadline=expired)) == _routes(pomo)
+    planner = get_planner("kmeans+trans:samples=16")
+    assert planner.name == "kmeans+trans:samples=16" and planner.router.samples == 16
+    with pytest.raises(ValueError, match=re.escape("bad planner option 'sample=1' in 'kmeans+trans:sample=1'")):
+        get_planner("kmeans+trans:sample=1")
+
+
+def _plan_of(sub: Subproblem, route: tuple[int, ...]) -> Plan:
+    """A plan of ``sub``'s instance flying ``route`` with UAV ``sub.uav`` and nothing else."""
+    routes = [()] * sub.instance.num_uavs
+    routes[sub.uav] = route
+    return Plan(tuple(routes))
 
 
 def test_trim_drops_the_last_targets_until_the_route_is_feasible():

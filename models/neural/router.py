@@ -11,6 +11,7 @@ have made it infeasible, trimmed from the end until it is feasible.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -19,10 +20,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..planners.base import Deadline
 from ..problem import TOLERANCE, Instance, route_length
 from .augment import NUM_SYMMETRIES, augment
 from .checkpoint import load_weights
-from .decode import Greedy, best_of
+from .decode import Greedy, Rollout, Sampling, best_of
 from .features import FIRST_TARGET, Subproblem, build_batch, normalise
 from .policy import RoutingPolicy
 from .train import resolve_device
@@ -92,9 +94,29 @@ def decode_routes(actions: torch.Tensor, subs: Sequence[Subproblem]) -> list[tup
     return routes
 
 
+#: Rows of the first and of the largest sampling round (sub-problems x symmetries x copies); 512
+#: rows are about what one batched decode handles at full speed on a CPU.
+_FIRST_ROUND_ROWS, _SAMPLE_ROWS = 64, 512
+
+
+def _better(best: Rollout, other: Rollout) -> Rollout:
+    """Row by row, ``other`` where its reward is higher (actions padded to a common length)."""
+    steps = max(best.actions.shape[1], other.actions.shape[1])
+    pad = [torch.nn.functional.pad(r.actions, (0, steps - r.actions.shape[1])) for r in (best, other)]
+    take = other.reward > best.reward  # [batch]
+    actions = torch.where(take[:, None], pad[1], pad[0])
+    return Rollout(actions, *(torch.where(take, o, b) for b, o in zip(best[1:], other[1:], strict=True)))
+
+
 @torch.inference_mode()
 def route_subproblems(
-    subs: Sequence[Subproblem], policy: RoutingPolicy, pomo: bool = False, batch_size: int = 512
+    subs: Sequence[Subproblem],
+    policy: RoutingPolicy,
+    pomo: bool = False,
+    batch_size: int = 512,
+    samples: int = 0,
+    deadline: Deadline | None = None,
+    seed: int = 0,
 ) -> list[RoutedSubproblem]:
     """Route every sub-problem, in input order.
 
@@ -108,20 +130,45 @@ def route_subproblems(
         Best of the 8 symmetric greedy rollouts (POMO-8) instead of one greedy rollout.
     batch_size
         Sub-problems per network batch (each is 8 rollouts under ``pomo``).
+    samples, deadline, seed
+        After the greedy / POMO-8 pass, about ``samples`` sampled rollouts per sub-problem (in
+        batched rounds, a multiple of 8: each symmetry alike; seeded by ``seed``) replace a route
+        they beat; no round starts that ``deadline`` would not leave time for at the measured
+        speed of the last one (None: all rounds run). 0 samples: none.
     """
     device = next(policy.parameters()).device
     views = NUM_SYMMETRIES if pomo else 1
     routes: list[tuple[int, ...]] = [()] * len(subs)
+    generator = torch.Generator(device).manual_seed(seed)
     # 1. Sort by size so that each padded batch holds sub-problems of similar size.
     order = sorted((i for i, s in enumerate(subs) if s.targets.size), key=lambda i: subs[i].targets.size)
     for start in range(0, len(order), batch_size):
         chunk = order[start : start + batch_size]
         # 2. One batched decode (greedy; POMO: the best of the augmented copies).
-        batch = augment(build_batch([normalise(subs[i]) for i in chunk]).to(device), views)
+        plain = build_batch([normalise(subs[i]) for i in chunk]).to(device)
+        batch = augment(plain, views)
         result = policy(batch, Greedy())
         if pomo:
             result = best_of(result, views)
-        # 3. Node indices -> target indices, then the real-arithmetic check.
+        # 3. Optional sampling rounds: each samples every sub-problem under each symmetry ``copies``
+        #    times and keeps the best where it beats the route so far. The first round is small;
+        #    later ones are sized from the measured time per copy to fit the deadline (at most
+        #    _SAMPLE_ROWS rows), and none starts that would not fit.
+        left, per_copy, group = samples, 0.0, NUM_SYMMETRIES * len(chunk)
+        copies = max(1, _FIRST_ROUND_ROWS // group)
+        while left > 0:
+            copies = min(copies, -(-left // NUM_SYMMETRIES))
+            if deadline is not None and deadline.left() <= per_copy * copies:
+                break
+            tic = time.perf_counter()
+            spread = augment(plain.repeat(copies), NUM_SYMMETRIES)  # row (b copies + c) 8 + a
+            result = _better(result, best_of(policy(spread, Sampling(generator)), NUM_SYMMETRIES * copies))
+            left -= NUM_SYMMETRIES * copies
+            per_copy = (time.perf_counter() - tic) / copies
+            copies = max(1, _SAMPLE_ROWS // group)
+            if deadline is not None:
+                copies = max(1, min(copies, int(0.5 * deadline.left() / max(per_copy, 1e-9))))
+        # 4. Node indices -> target indices, then the real-arithmetic check.
         for i, route in zip(chunk, decode_routes(result.actions, [subs[i] for i in chunk]), strict=True):
             routes[i] = trim_route(subs[i].instance, subs[i].uav, route)
     return [
@@ -148,11 +195,15 @@ class TransformerRouter:
         Sub-problems per network batch.
     num_threads
         Set torch's intra-op threads before routing; 0 leaves them as they are.
+    samples
+        Sampled rollouts per sub-problem after the greedy / POMO-8 pass, kept where they beat it
+        (:func:`route_subproblems`); they stop at ``time_limit``. 0 (default): none.
 
     Notes
     -----
-    Decoding is deterministic, so ``seed`` is unused; ``time_limit`` is not
-    enforced either (one greedy pass takes milliseconds per sub-problem).
+    Without ``samples`` decoding is deterministic, so ``seed`` is unused, and ``time_limit``
+    is not enforced (one greedy pass takes milliseconds per sub-problem); with them the same
+    seed gives the same routes when every round fits the time limit.
     """
 
     name: str = "trans"
@@ -161,10 +212,11 @@ class TransformerRouter:
     device: str = "auto"
     batch_size: int = 512
     num_threads: int = 0
+    samples: int = 0
 
     def __post_init__(self) -> None:
-        if self.batch_size < 1 or self.num_threads < 0:
-            raise ValueError("batch_size must be positive and num_threads >= 0.")
+        if self.batch_size < 1 or self.num_threads < 0 or self.samples < 0:
+            raise ValueError("batch_size must be positive, num_threads and samples >= 0.")
 
     def _policy(self) -> RoutingPolicy:
         if self.num_threads:
@@ -180,4 +232,7 @@ class TransformerRouter:
     ) -> list[tuple[int, ...]]:
         """One route per ``(uav, targets)`` job, in job order, from one batched pass."""
         subs = [Subproblem(instance, uav, np.unique(np.asarray(t, dtype=np.int64))) for uav, t in jobs]
-        return [r.route for r in route_subproblems(subs, self._policy(), self.pomo, self.batch_size)]
+        samples = self.samples if time_limit > 0 else 0  # no time: the greedy / POMO-8 pass only
+        deadline = Deadline(time_limit) if samples else None
+        routed = route_subproblems(subs, self._policy(), self.pomo, self.batch_size, samples, deadline, seed)
+        return [r.route for r in routed]

@@ -42,8 +42,9 @@ def get_planner(name: str) -> Planner:
     """A new planner by name; raises ``KeyError`` with the known names.
 
     ``NAME:key=value:key=value`` sets fields of a dataclass planner, e.g.
-    ``mcts+trans:simulations=40:value_pomo=true``; the planner is then labelled
-    with the whole string. Unknown fields and bad values raise ``ValueError``.
+    ``mcts+trans:simulations=40:value_pomo=true`` (for ``<allocation>+<router>``
+    planners, fields of the router: ``kmeans+trans:samples=64``); the planner is
+    then labelled with the whole string. Unknown fields and bad values raise ``ValueError``.
     """
     base, _, options = name.partition(":")
     try:
@@ -56,18 +57,26 @@ def get_planner(name: str) -> Planner:
     return _with_options(planner, name, options)
 
 
-def _with_options(planner: Planner, name: str, options: str) -> Planner:
-    """``planner`` with the fields of ``key=value:...`` replaced and its name set to ``name``."""
+def _with_options(planner: Planner, name: str, options: str, shown: str = "") -> Planner:
+    """``planner`` with the fields of ``key=value:...`` replaced and its name set to ``name``
+    (errors quote ``shown``, default ``name``)."""
     import dataclasses
 
     if not dataclasses.is_dataclass(planner):
         raise ValueError(f"planner '{name.partition(':')[0]}' takes no options.")
+    names = {f.name for f in dataclasses.fields(planner)}
+    if "name" not in names and "router" in names and dataclasses.is_dataclass(planner.router):
+        # <allocation>+<router> is named after its parts: the options are the router's.
+        base, _, text = name.partition(":")
+        routing = base.split("+", 1)[1] + ":" + text
+        return dataclasses.replace(planner, router=_with_options(planner.router, routing, options, name))
+    shown = shown or name
     fields = {f.name: f for f in dataclasses.fields(planner) if f.name != "name"}
     changes: dict = {"name": name}
     for item in options.split(":"):
         key, sep, text = item.partition("=")
         if not sep or key not in fields:
-            raise ValueError(f"bad planner option '{item}' in '{name}' (options: {', '.join(sorted(fields))}).")
+            raise ValueError(f"bad planner option '{item}' in '{shown}' (options: {', '.join(sorted(fields))}).")
         current = getattr(planner, key)
         try:
             if isinstance(current, bool):
@@ -79,7 +88,7 @@ def _with_options(planner: Planner, name: str, options: str) -> Planner:
             else:
                 value = text
         except ValueError:
-            raise ValueError(f"bad value for planner option '{key}' in '{name}': {text!r}.") from None
+            raise ValueError(f"bad value for planner option '{key}' in '{shown}': {text!r}.") from None
         changes[key] = value
     return dataclasses.replace(planner, **changes)
 
