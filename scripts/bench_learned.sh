@@ -18,11 +18,12 @@ bench() {  # NAME ARGS...: one table as Markdown + CSV (+ per-run records)
 }
 for step in "${steps[@]}"; do
     case $step in
-    k1) bench router_k1 --planners kmeans+trans,kmeans+trans-greedy,kmeans+ortools@1,pyvrp@2 --sizes 20,40,60 \
-        --uavs 1 --count 20 --time-limit 1 --pairs kmeans+trans:pyvrp,kmeans+trans:kmeans+ortools ;;
-    k6) bench learned_k6 --planners mcts+trans@10,pyvrp@10,greedy+trans,insertion+trans,kmeans+trans,random+trans,kmeans+alns \
+    k1) bench router_k1 --planners kmeans+trans,kmeans+trans-greedy,kmeans+trans:samples=4096@2,kmeans+ortools@1,pyvrp@2 \
+        --sizes 20,40,60 --uavs 1 --count 20 --time-limit 1 \
+        --pairs kmeans+trans:pyvrp,kmeans+trans:samples=4096:pyvrp,kmeans+trans:kmeans+ortools ;;
+    k6) bench learned_k6 --planners mcts+trans@10,pyvrp@10,greedy+trans,insertion+trans,kmeans+trans,kmeans+trans:samples=4096,random+trans,kmeans+alns \
         --sizes 80,100,200,300 --uavs 6 --count 10 --time-limit 3 \
-        --pairs mcts+trans:kmeans+trans,mcts+trans:random+trans,mcts+trans:greedy+trans,mcts+trans:insertion+trans,mcts+trans:pyvrp,kmeans+trans:kmeans+alns ;;
+        --pairs mcts+trans:kmeans+trans,mcts+trans:random+trans,mcts+trans:greedy+trans,mcts+trans:insertion+trans,mcts+trans:pyvrp,kmeans+trans:kmeans+alns,kmeans+trans:samples=4096:kmeans+alns ;;
     k9) bench learned_k9 --planners mcts+trans@10,pyvrp@10,greedy+trans,insertion+trans,kmeans+trans --sizes 80,100,200,300 \
         --uavs 9 --count 10 --time-limit 3 --pairs mcts+trans:kmeans+trans,mcts+trans:pyvrp ;;
     sweep) bench mcts_sweep --planners mcts+trans:simulations=10,mcts+trans:simulations=40,mcts+trans,mcts+trans:simulations=160,mcts+trans:value_pomo=false \

@@ -11,7 +11,8 @@ so far (unvisited edges take the node's own value, sqrt(n(s)) is read as
 sqrt(max(n(s), 1)) so that the first choice follows the prior); (2) expands
 the leaf with pi_theta's distribution (masked by Eq. (21)); (3) evaluates it
 as J (Eq. (1)) of the leaf completed greedily by pi_theta and routed by the
-router's greedy rollout (Eq. (31)); (4) backs the value up (Eq. (32)).
+scorer's router (its greedy rollout, Eq. (31), or POMO-8, the default of
+``mcts+trans``); (4) backs the value up (Eq. (32)).
 Leaves are evaluated ``leaf_batch`` at a time (virtual loss: a pending visit
 counts as the worst value seen), in one allocator rollout and one routing
 call; routes are cached per (UAV, target set) (:class:`.alloc_reward.AllocationScorer`).
