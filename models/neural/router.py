@@ -3,7 +3,9 @@
 :func:`route_subproblems` is the low-level call: many (instance, UAV,
 targets) sub-problems at once, possibly of different instances and sizes,
 sorted by size and decoded in padded batches, greedy (one rollout) or POMO
-(the best of the 8 augmented greedy rollouts, Eq. (28)-(29)). Every route is
+(the best of the 8 augmented greedy rollouts, Eq. (28)-(29)), optionally
+followed by sampled rollouts within a time budget (not in the paper: an
+anytime use of the time a planner is given). Every route is
 then rechecked with the instance's own float64 distances and, should rounding
 have made it infeasible, trimmed from the end until it is feasible.
 :class:`TransformerRouter` wraps it in the router interfaces.
