@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from models.generate import GeneratorConfig, generate
-from models.neural.alloc_env import AllocEnv, build_alloc_batch, target_order
+from models.neural.alloc_env import AllocEnv, build_alloc_batch, capacity_pressure, target_order
 from models.neural.allocator import AllocatorPolicy, allocation_rollout
 from models.neural.config import PolicyConfig
 from models.neural.decode import Greedy, Sampling
@@ -110,21 +110,25 @@ def test_capacity_slack_hands_a_full_fleet_more_candidates_but_plans_stay_feasib
 
 
 def test_range_slack_lets_the_candidate_tour_run_past_the_range_and_the_router_keeps_the_plan_feasible():
-    """Ten targets on a line from the base, demand 0.5 each, one UAV of capacity 1 and range 1: the
-    candidate tour out and back may reach x = 0.5 (5 targets) with the capacity slack alone, every
-    target with the range scaled by the pressure too (5); the routed plan flies at most range 1."""
+    """Ten targets on a circle of radius 0.4 around the base, demand 0.5 each, one UAV of capacity 1 and
+    range 1: each is in reach (out and back 0.8), but a tour through all is about 3.3 long. With the
+    capacity slack alone the range test stops the candidates early; with the range scaled by the
+    pressure (5) too, all ten are candidates; the routed plan still flies at most range 1."""
     from models.neural.alloc_env import build_candidate_batch
     from models.neural.alloc_planners import GreedyAllocPlanner
     from models.problem import evaluate, violations
 
-    inst = Instance([0, 0], [[0.1 * i, 0.0] for i in range(1, 11)], [1.0] * 10, [0.5] * 10, [1.0], [1.0])
-    for range_slack, most in ((False, 5), (True, 10)):
+    angle = 2 * np.pi * np.arange(10) / 10
+    inst = Instance([0, 0], 0.4 * np.c_[np.cos(angle), np.sin(angle)], [1.0] * 10, [0.5] * 10, [1.0], [1.0])
+    counts = []
+    for range_slack in (False, True):
         batch = build_candidate_batch([inst], range_=range_slack)
         env, state = AllocEnv(batch), AllocEnv(batch).reset()
         while not bool(env.done(state).all()):
             obs = env.observe(state)
             state = env.step(state, obs, obs.mask[:, 1].long())
-        assert (env.labels(state.actions)[0] == 0).sum() == most
+        counts.append(int((env.labels(state.actions)[0] == 0).sum()))
+    assert 1 <= counts[0] < 10 and counts[1] == 10
     plan = GreedyAllocPlanner().solve(inst, 5.0, 0)
     assert not violations(inst, plan) and evaluate(inst, plan).distance <= 1.0 + 1e-9
 
@@ -167,3 +171,21 @@ def test_insertion_planner_routes_the_insertion_allocation_feasibly():
     for k, route in enumerate(plan.routes):
         assert (labels[list(route)] == k).all()
     assert plan.routes == planner.solve(mission, 10.0, 1).routes
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_under_slack_no_uav_gets_a_target_it_could_not_serve_alone(policy, seed):
+    """Pressure 5 scales capacities and ranges by 5, yet UAV 1 (capacity 0.3) never gets a target of
+    demand 0.5, and UAV 0 (range 1) never a target 0.6 from the base (out and back 1.2)."""
+    from models.neural.alloc_env import build_candidate_batch
+
+    xy = [[0.1, 0.0], [0.0, 0.1], [-0.1, 0.0], [0.6, 0.0], [0.0, 0.6], [-0.6, 0.0]]
+    demand = [0.5, 0.5, 0.2, 0.2, 0.2, 0.2]
+    inst = Instance([0, 0], xy, [1.0] * 6, demand, [0.2, 0.3], [1.0, 5.0])
+    assert capacity_pressure(inst) == pytest.approx(3.6)
+    batch = build_candidate_batch([inst])
+    with torch.no_grad():
+        result = allocation_rollout(policy, batch, Sampling(torch.Generator().manual_seed(seed)))
+    labels = AllocEnv(batch).labels(result.state.actions)[0]
+    assert not (labels[[0, 1]] == 1).any() and not (labels[[0, 1]] == 0).any()  # 0.5 > both capacities
+    assert not (labels[[3, 4, 5]] == 0).any()  # beyond UAV 0's own reach

@@ -115,6 +115,8 @@ class AllocBatch:
     order: torch.Tensor  # [batch, N_max] long, node index of the target decided at step t
     num_steps: torch.Tensor  # [batch] long, N of each mission
     dist: torch.Tensor  # [batch, n, n] distances between the normalised nodes
+    carry: torch.Tensor  # [batch, K_max] lambda * Q' without slack: the most one target may weigh
+    reach: torch.Tensor  # [batch, K_max] lambda * L' without slack: the longest start -> i -> end trip
 
     @property
     def size(self) -> int:
@@ -185,6 +187,7 @@ def build_alloc_batch(
     xy, prize, demand = np.zeros((b, n, 2)), np.zeros((b, n)), np.zeros((b, n))
     valid = np.zeros((b, n), dtype=bool)
     capacity, range_, uav_valid = np.zeros((b, k_max)), np.zeros((b, k_max)), np.zeros((b, k_max), dtype=bool)
+    carry, reach = np.zeros((b, k_max)), np.zeros((b, k_max))
     order = np.full((b, n_max), 2 * k_max, dtype=np.int64)
     for row, inst in enumerate(instances):
         k, m = inst.num_uavs, inst.num_targets
@@ -200,8 +203,10 @@ def build_alloc_batch(
         prize[row, 2 * k_max : 2 * k_max + m] = inst.prize / (top if top > 0 else 1.0)
         demand[row, 2 * k_max : 2 * k_max + m] = inst.demand / q_ref
         valid[row, slots] = True
-        capacity[row, :k] = lam * slack[row] * inst.capacity / q_ref
-        range_[row, :k] = lam * range_factor[row] * inst.range / scale
+        carry[row, :k] = lam * inst.capacity / q_ref
+        reach[row, :k] = lam * inst.range / scale
+        capacity[row, :k] = slack[row] * carry[row, :k]
+        range_[row, :k] = range_factor[row] * reach[row, :k]
         uav_valid[row, :k] = True
         order[row, :m] = 2 * k_max + target_order(inst)
     t = torch.from_numpy
@@ -209,7 +214,7 @@ def build_alloc_batch(
     dist = torch.cdist(xy_t, xy_t, compute_mode="donot_use_mm_for_euclid_dist")
     return AllocBatch(
         xy_t, t(prize), t(demand), t(valid), t(capacity), t(range_), t(uav_valid), t(order),
-        torch.tensor([i.num_targets for i in instances], dtype=torch.long), dist,
+        torch.tensor([i.num_targets for i in instances], dtype=torch.long), dist, t(carry), t(reach),
     )  # fmt: skip
 
 
@@ -307,7 +312,9 @@ class AllocEnv:
         UAV k may take i_t when ``Delta Q_k >= q_{i_t}`` and its estimated
         tour with i_t inserted at the cheapest place still fits the range,
         ``Delta L_k >= min_p c(u_p, i_t) + c(i_t, u_{p+1}) - c(u_p, u_{p+1})``
-        over the tour's legs (u_p, u_{p+1}). While the tour is start -> end
+        over the tour's legs (u_p, u_{p+1}), and, whatever the slack, the UAV
+        could serve i_t alone: ``q_{i_t} <= lambda Q_k`` and
+        ``c(start_k, i_t) + c(i_t, end_k) <= lambda L_k``. While the tour is start -> end
         this is the paper's ``c(current_k, i_t) + c(i_t, end_k) <= lambda L_k``
         (Eq. (21)); afterwards it is the same test on a tighter estimate than
         the path in assignment order (see the module docstring). Finished rows
@@ -330,6 +337,10 @@ class AllocEnv:
         demand = b.demand[self.rows, node]  # [batch]
         fits = b.uav_valid & live[:, None] & (demand[:, None] <= state.load_left)
         fits &= detour <= state.range_left  # Eq. (21) on the estimated tour
+        # Under slack, still no target the UAV cannot carry or reach on its own (start -> i_t -> end).
+        k = b.max_uavs
+        trip = to_node[:, :k] + to_node[:, k : 2 * k]  # [batch, K_max] c(start_k, i_t) + c(i_t, end_k)
+        fits &= (demand[:, None] <= b.carry) & (trip <= b.reach)
         virtual = torch.ones_like(live) if self.virtual_agent else ~fits.any(1)  # Eq. (22)
         return Observation(node, demand, detour, slot, torch.cat([virtual[:, None], fits], 1), live)
 
