@@ -124,9 +124,11 @@ def validation_set_key(config: dict) -> str:
 
 
 def allocator_validation_set_key(config: dict, router_sha256: str) -> str:
-    """The validation set of an allocator score: the C-ACT config's missions and the router (its
-    sha256) that routed them, for an allocator's score depends on the router it is measured with."""
-    return f"{validation_set_key(config)}/router-{router_sha256[:12]}"
+    """The validation set of an allocator score: the C-ACT config's missions, whether they were
+    allocated under candidate slack (``/slack``), and the router (its sha256) that routed them, for
+    an allocator's score depends on both."""
+    slack = "/slack" if config.get("candidate_slack") else ""
+    return f"{validation_set_key(config)}{slack}/router-{router_sha256[:12]}"
 
 
 def file_sha256(path: Path) -> str:

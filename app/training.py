@@ -68,9 +68,8 @@ def score_allocator(allocator_weights: Path, router_weights: Path, config) -> fl
 
     device = resolve_device(config.device)
     missions = _validation_missions(config.data, config.val_size, config.val_seed)
-    return validate(
-        load_allocator_weights(allocator_weights, device), load_weights(router_weights, device), missions, device
-    )
+    allocator, router = load_allocator_weights(allocator_weights, device), load_weights(router_weights, device)
+    return validate(allocator, router, missions, device, config.virtual_agent, config.candidate_slack)
 
 
 @lru_cache(maxsize=2)
