@@ -1,15 +1,16 @@
 #!/usr/bin/env bash
-# The learned planners' benchmarks of docs/benchmarks.md, one after the other (about 40 minutes on
-# 2 cores): the router on K = 1, the K = 6 table (and N = 80 / 100 on 20 missions), K = 9 zero-shot,
-# the MCTS simulation-count sweep and the N = 300 ablation. Run on a quiet machine: the time-limited planners share the cores.
+# The learned planners' benchmarks of docs/benchmarks.md, one after the other (about 50 minutes on
+# 2 cores): the router on K = 1, the K = 6 table (and N = 80 / 100 on 20 missions, and mcts+trans
+# with sampled final routes), K = 9 zero-shot, the MCTS simulation-count sweep and the N = 300
+# ablation. Run on a quiet machine: the time-limited planners share the cores.
 #
-#   scripts/bench_learned.sh [STEP...]     (default: all steps; names: k1 k6 k6small k9 sweep ablation)
+#   scripts/bench_learned.sh [STEP...]     (default: all steps; names: k1 k6 k6small samples k9 sweep ablation)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 UAVPLAN=${UAVPLAN:-.venv/bin/uavplan}
 OUT=docs/bench
 steps=("$@")
-[[ ${#steps[@]} -gt 0 ]] || steps=(k1 k6 k6small k9 sweep ablation)
+[[ ${#steps[@]} -gt 0 ]] || steps=(k1 k6 k6small samples k9 sweep ablation)
 bench() {  # NAME ARGS...: one table as Markdown + CSV (+ per-run records)
     local name=$1
     shift
@@ -26,6 +27,8 @@ for step in "${steps[@]}"; do
         --pairs mcts+trans:kmeans+trans,mcts+trans:random+trans,mcts+trans:greedy+trans,mcts+trans:insertion+trans,mcts+trans:pyvrp,kmeans+trans:kmeans+alns,kmeans+trans:samples=4096:kmeans+alns ;;
     k6small) bench learned_k6_small20 --planners mcts+trans@10,kmeans+trans,greedy+trans --sizes 80,100 --uavs 6 \
         --count 20 --time-limit 3 --pairs mcts+trans:kmeans+trans,mcts+trans:greedy+trans ;;
+    samples) bench mcts_samples --planners mcts+trans@10,mcts+trans:samples=4096@10,kmeans+trans --sizes 80,100,200,300 \
+        --uavs 6 --count 10 --time-limit 3 --pairs mcts+trans:samples=4096:mcts+trans,mcts+trans:samples=4096:kmeans+trans ;;
     k9) bench learned_k9 --planners mcts+trans@10,pyvrp@10,greedy+trans,insertion+trans,kmeans+trans --sizes 80,100,200,300 \
         --uavs 9 --count 10 --time-limit 3 --pairs mcts+trans:kmeans+trans,mcts+trans:pyvrp ;;
     sweep) bench mcts_sweep --planners mcts+trans:simulations=10,mcts+trans:simulations=40,mcts+trans,mcts+trans:simulations=160,mcts+trans:value_pomo=false \
@@ -33,6 +36,6 @@ for step in "${steps[@]}"; do
     ablation) bench ablation_n300 --planners mcts+trans,mcts+trans-nocurr,mcts+trans-nova,mcts+trans-greedy,mcts+trans:range_slack=false,mcts+trans:capacity_slack=false:range_slack=false,greedy+trans \
         --sizes 300 --uavs 6 --count 10 --time-limit 10 \
         --pairs mcts+trans:mcts+trans-nocurr,mcts+trans:mcts+trans-nova,mcts+trans:mcts+trans-greedy,mcts+trans:mcts+trans:range_slack=false,mcts+trans:mcts+trans:capacity_slack=false:range_slack=false ;;
-    *) echo "unknown step '$step' (k1 k6 k6small k9 sweep ablation)" >&2; exit 2 ;;
+    *) echo "unknown step '$step' (k1 k6 k6small samples k9 sweep ablation)" >&2; exit 2 ;;
     esac
 done

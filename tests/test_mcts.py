@@ -161,3 +161,24 @@ def test_by_default_leaves_are_valued_by_pomo_and_the_plan_is_the_searchs_own(ne
     _, _, (allocator, router) = nets
     greedy = GreedyAllocPlanner(allocator_weights=allocator, router_weights=router, device="cpu")
     assert evaluate(mission, plan).objective >= evaluate(mission, greedy.solve(mission, 20.0, 0)).objective - 1e-9
+
+
+def test_samples_route_the_chosen_allocation_once_more_with_sampling(nets, monkeypatch):
+    """samples > 0: after the search, the chosen allocation is routed by POMO-8 plus sampling (the
+    planner's seed, a deadline inside the limit), and the plan is feasible."""
+    from models.neural import alloc_planners
+
+    calls = []
+    original = alloc_planners.routed_objectives
+
+    def recording(*args, **kwargs):
+        calls.append(kwargs)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(alloc_planners, "routed_objectives", recording)
+    mission = _mission(20, 3)
+    plan = _planner(nets, simulations=2, samples=16).solve(mission, 20.0, seed=3)
+    assert violations(mission, plan) == [] and len(calls) == 1
+    assert calls[0]["samples"] == 16 and calls[0]["seed"] == 3 and 0 < calls[0]["deadline"].left() < 20.0
+    with pytest.raises(ValueError, match="samples must be >= 0"):
+        MCTSPlanner(samples=-1)

@@ -30,8 +30,9 @@ from .router import load_policy
 __all__ = ["GreedyAllocPlanner", "InsertionAllocPlanner", "MCTSPlanner"]
 
 #: Share of the time limit the search may spend when a final POMO-8 routing follows it (greedy
-#: leaf values), and when the search's own routes are the plan.
-_SEARCH_SHARE, _SEARCH_SHARE_ALONE = 0.85, 0.92
+#: leaf values), when the search's own routes are the plan, and when sampling follows it; and the
+#: share by which sampling ends.
+_SEARCH_SHARE, _SEARCH_SHARE_ALONE, _SEARCH_SHARE_SAMPLED, _SAMPLING_END = 0.85, 0.92, 0.75, 0.95
 #: POMO-8 routing of a sub-problem, in greedy routings of one (8 rollouts, batched): the estimate
 #: :class:`MCTSPlanner` checks against the time left before its final POMO-8 routing.
 _POMO_COST = 8.0
@@ -136,6 +137,10 @@ class MCTSPlanner(_Learned):
         Value leaves by POMO-8 routing, the routing the plan gets (default), instead of the
         router's greedy rollout (``False``: Eq. (31) as the paper writes it). With ``pomo=False``
         leaves and plan are routed greedily.
+    samples
+        After a POMO-8-valued search (75 % of the limit), sample up to this many more routes per
+        UAV of the chosen allocation until 95 % of the limit, keeping those that beat POMO-8
+        (:func:`.router.route_subproblems`). 0 (default): none.
 
     Notes
     -----
@@ -156,9 +161,12 @@ class MCTSPlanner(_Learned):
     tau: float = 0.0
     leaf_batch: int = 8
     value_pomo: bool = True
+    samples: int = 0
 
     def __post_init__(self) -> None:
         self._config()  # validates
+        if self.samples < 0:
+            raise ValueError("samples must be >= 0.")
 
     def _config(self) -> MCTSConfig:
         return MCTSConfig(
@@ -174,12 +182,20 @@ class MCTSPlanner(_Learned):
             return Plan.empty(instance, self.name, deadline.elapsed())
         config = self._config()
         final_pomo = self.pomo and not self.value_pomo  # a POMO-8 routing after a greedy-valued search
-        share = _SEARCH_SHARE if final_pomo else _SEARCH_SHARE_ALONE
+        sampled = self.samples > 0 and self.pomo and self.value_pomo  # sampling after a POMO-valued search
+        share = _SEARCH_SHARE if final_pomo else _SEARCH_SHARE_SAMPLED if sampled else _SEARCH_SHARE_ALONE
         search_deadline = Deadline(max(time_limit * share - deadline.elapsed(), 1e-3))
         scorer = AllocationScorer(instance, router, pomo=self.pomo and self.value_pomo)
         result = search_allocation(instance, allocator, scorer, config, search_deadline, np.random.default_rng(seed))
         uavs = len(np.unique(result.labels[result.labels >= 0]))
         per_route = scorer.seconds / max(scorer.routed, 1)  # one leaf sub-problem, as the search routed it
+        if sampled and deadline.left() > (1 - _SAMPLING_END) * time_limit:
+            with torch.inference_mode():
+                until = Deadline(deadline.left() - (1 - _SAMPLING_END) * time_limit)
+                _, plans = routed_objectives(
+                    [instance], [result.labels], router, True, samples=self.samples, deadline=until, seed=seed
+                )
+            return Plan(feasible_routes(instance, plans[0]), self.name, deadline.elapsed())
         if not final_pomo or deadline.left() < _POMO_COST * uavs * per_route:
             # The search's own routes (cached): POMO-8 already, greedy wanted, or no time left for POMO-8.
             with torch.inference_mode():

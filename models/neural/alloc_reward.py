@@ -38,7 +38,11 @@ def _jobs(instance: Instance, labels: np.ndarray) -> list[tuple[int, np.ndarray]
 
 
 def routed_objectives(
-    instances: Sequence[Instance], labels: Sequence[np.ndarray], policy: RoutingPolicy, pomo: bool = False
+    instances: Sequence[Instance],
+    labels: Sequence[np.ndarray],
+    policy: RoutingPolicy,
+    pomo: bool = False,
+    **sampling,
 ) -> tuple[np.ndarray, list[tuple[tuple[int, ...], ...]]]:
     """J of each mission's routed allocation (one batched routing call) and its routes.
 
@@ -50,13 +54,16 @@ def routed_objectives(
         The router.
     pomo
         POMO-8 routing instead of greedy.
+    sampling
+        ``samples``, ``deadline``, ``seed`` of :func:`.router.route_subproblems` (sampled rollouts
+        after the greedy / POMO-8 pass).
     """
     subs, owner = [], []
     for m, (inst, lab) in enumerate(zip(instances, labels, strict=True)):
         for k, targets in _jobs(inst, lab):
             subs.append(Subproblem(inst, k, targets))
             owner.append((m, k))
-    routed = route_subproblems(subs, policy, pomo) if subs else []
+    routed = route_subproblems(subs, policy, pomo, **sampling) if subs else []
     routes = [[() for _ in range(inst.num_uavs)] for inst in instances]
     for (m, k), r in zip(owner, routed, strict=True):
         routes[m][k] = r.route
