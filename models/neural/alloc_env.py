@@ -149,9 +149,9 @@ def capacity_pressure(instance: Instance) -> float:
     return float(instance.demand.sum()) / total if np.isfinite(total) and total > 0 else 0.0
 
 
-def candidate_slack(instance: Instance) -> float:
-    """The capacity factor of the learned planners' slack: the capacity pressure, at least 1."""
-    return max(1.0, capacity_pressure(instance))
+def candidate_slack(instance: Instance, lam: float = 1.0) -> float:
+    """The factor of the learned planners' slack: the capacity pressure at lambda-scaled capacities, at least 1."""
+    return max(1.0, capacity_pressure(instance) / lam)
 
 
 def build_alloc_batch(
@@ -228,7 +228,7 @@ def build_candidate_batch(
     capacities), so that an over-subscribed fleet still decides every target and the router
     picks what each UAV serves. Without either flag this is ``build_alloc_batch(instances, lam)``.
     """
-    factors = [max(1.0, capacity_pressure(inst) / lam) for inst in instances]
+    factors = [candidate_slack(inst, lam) for inst in instances]
     return build_alloc_batch(instances, lam, factors if capacity else None, factors if range_ else None)
 
 

@@ -50,11 +50,16 @@ class _Learned:
     range_slack: bool = True
     virtual_agent: bool = True
 
-    def _policies(self) -> tuple[AllocatorPolicy, RoutingPolicy]:
-        """Both networks (raises FileNotFoundError naming a missing weights file)."""
+    def _router(self) -> RoutingPolicy:
+        """The router (after setting torch's threads; raises FileNotFoundError naming a missing file)."""
         if self.num_threads:
             torch.set_num_threads(self.num_threads)
-        return load_allocator(self.allocator_weights, self.device), load_policy(self.router_weights, self.device)
+        return load_policy(self.router_weights, self.device)
+
+    def _policies(self) -> tuple[AllocatorPolicy, RoutingPolicy]:
+        """Both networks (raises FileNotFoundError naming a missing weights file)."""
+        router = self._router()
+        return load_allocator(self.allocator_weights, self.device), router
 
     def _plan(self, instance: Instance, labels: np.ndarray, router: RoutingPolicy, deadline: Deadline) -> Plan:
         _, plans = routed_objectives([instance], [labels], router, self.pomo)
@@ -112,9 +117,7 @@ class InsertionAllocPlanner(_Learned):
     def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
         """A feasible plan; deterministic, so ``seed`` is unused."""
         deadline = Deadline(time_limit)
-        if self.num_threads:
-            torch.set_num_threads(self.num_threads)
-        router = load_policy(self.router_weights, self.device)
+        router = self._router()
         if instance.num_targets == 0:
             return Plan.empty(instance, self.name, deadline.elapsed())
         batch = build_candidate_batch([instance], capacity=self.capacity_slack, range_=self.range_slack)
