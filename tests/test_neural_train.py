@@ -13,16 +13,27 @@ import pytest
 import torch
 import torch.multiprocessing as mp
 
-from models.neural.checkpoint import export_weights, load_checkpoint, load_weights, manifest_path, read_log
+from models.neural import train as train_module
+from models.neural.checkpoint import (
+    export_weights,
+    load_checkpoint,
+    load_weights,
+    manifest_path,
+    read_log,
+    save_checkpoint,
+    save_weights,
+)
 from models.neural.config import PolicyConfig, RouterTrainConfig, load_config
+from models.neural.decode import Greedy
 from models.neural.policy import RoutingPolicy
-from models.neural.train import train_router
+from models.neural.subproblems import draw_subproblems
+from models.neural.train import size_chunks, train_router
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 SMOKE = CONFIGS / "router_smoke.json"
 
 
-@pytest.mark.parametrize("name", ["router.json", "router_smoke.json"])
+@pytest.mark.parametrize("name", ["router.json", "router_finetune.json", "router_smoke.json"])
 def test_config_files_map_one_to_one_onto_the_dataclass(name):
     """Each shipped config loads, keeps the paper's architecture (128 / 3 layers / 8 heads) and round-trips."""
     raw = json.loads((CONFIGS / name).read_text())
@@ -101,7 +112,7 @@ def _ddp_worker(rank: int, world: int, port: int, out_dir: str) -> None:
         MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), WORLD_SIZE=str(world), RANK=str(rank), LOCAL_RANK=str(rank)
     )
     torch.set_num_threads(1)
-    config = replace(load_config(SMOKE), steps=2, val_every=2, checkpoint_every=2)
+    config = replace(load_config(SMOKE), steps=2, val_every=2, checkpoint_every=2, chunks=2)  # no_sync on chunk 1
     result = train_router(config, Path(out_dir) / "run", progress=False)
     torch.save(result.policy.state_dict(), Path(out_dir) / f"rank{rank}.pt")
 
@@ -117,3 +128,76 @@ def test_two_process_distributed_training_keeps_ranks_identical(tmp_path):
     assert not all(torch.equal(rank0[name], initial[name]) for name in rank0)
     assert [row["step"] for row in read_log(tmp_path / "run")] == [2]
     assert load_checkpoint(tmp_path / "run" / "latest.pt").hardware["world_size"] == 2
+
+
+def test_size_chunks_sort_by_size_and_keep_every_subproblem_once():
+    """Chunks hold every sub-problem once, in order of size, in at most ``chunks`` non-empty parts."""
+    import numpy as np
+
+    subs = draw_subproblems(load_config(SMOKE).data, 7, np.random.default_rng(3))
+    parts = size_chunks(subs, 3)
+    assert len(parts) == 3 and all(parts)
+    flat = [s for part in parts for s in part]
+    assert sorted(map(id, flat)) == sorted(map(id, subs))
+    sizes = [len(s.targets) for s in flat]
+    assert sizes == sorted(sizes)
+    assert len(size_chunks(subs, 20)) == 7  # never an empty chunk
+
+
+def _greedy_gradients(config: RouterTrainConfig, monkeypatch) -> dict[str, torch.Tensor]:
+    """The gradients of one Eq. (34) step with greedy rollouts (deterministic, so chunking alone differs)."""
+    monkeypatch.setattr(train_module, "Sampling", lambda generator: Greedy())
+    torch.manual_seed(0)
+    policy = RoutingPolicy(config.policy)
+    train_module._train_step(policy, torch.optim.SGD(policy.parameters(), lr=0.0), config, 0, 0, torch.device("cpu"))
+    return {name: p.grad.clone() for name, p in policy.named_parameters() if p.grad is not None}
+
+
+def test_chunked_step_sums_to_the_same_gradient(monkeypatch):
+    """Rolling a step out in size-sorted chunks gives the gradient of the whole batch at once."""
+    config = replace(load_config(SMOKE), batch_size=6)
+    whole = _greedy_gradients(config, monkeypatch)
+    chunked = _greedy_gradients(replace(config, chunks=3), monkeypatch)
+    assert whole.keys() == chunked.keys() and whole
+    assert any(float(g.abs().max()) > 0 for g in whole.values())  # the test compares real gradients
+    for name, grad in whole.items():
+        assert torch.allclose(grad, chunked[name], atol=1e-6, rtol=1e-4), name
+
+
+def test_fine_tuning_starts_from_init_weights_and_the_manifest_names_them(tmp_path):
+    """A run with ``init_weights`` starts from those weights (a few Adam steps away at the end), records
+    their sha256 in init.json, and the exported manifest carries it; a scratch run starts elsewhere."""
+    config = load_config(SMOKE)
+    torch.manual_seed(123)
+    start = save_weights(RoutingPolicy(config.policy), tmp_path / "start.pt")
+    digest = hashlib.sha256(start.read_bytes()).hexdigest()
+    tuned = train_router(replace(config, init_weights=str(start)), tmp_path / "ft", progress=False)
+    initial = load_weights(start).state_dict()
+    drift = max(float((value - initial[name]).abs().max()) for name, value in _parameters(tuned.policy).items())
+    assert drift < 10 * config.steps * config.lr  # Adam moves each weight by about lr per step
+    scratch = train_router(config, tmp_path / "scratch", progress=False)
+    assert max(float((v - initial[k]).abs().max()) for k, v in _parameters(scratch.policy).items()) > 0.1
+    assert json.loads((tmp_path / "ft" / "init.json").read_text()) == {"path": str(start), "sha256": digest}
+    manifest = json.loads(export_weights(tmp_path / "ft", tmp_path / "w" / "router.pt").read_text())
+    assert manifest["init_weights"]["sha256"] == digest
+    assert "init_weights" not in json.loads(export_weights(tmp_path / "scratch", tmp_path / "s.pt").read_text())
+
+
+def test_init_weights_of_another_architecture_are_refused(tmp_path):
+    """Fine-tuning from weights of another architecture (or a missing file) raises, saying so."""
+    config = load_config(SMOKE)
+    other = save_weights(RoutingPolicy(replace(config.policy, d_model=64)), tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="another architecture"):
+        train_router(replace(config, init_weights=str(other)), tmp_path / "run", progress=False)
+    with pytest.raises(FileNotFoundError, match="init_weights weights not found"):
+        train_router(replace(config, init_weights=str(tmp_path / "none.pt")), tmp_path / "run2", progress=False)
+
+
+def test_a_run_older_than_the_chunks_option_resumes_with_it(tmp_path):
+    """A checkpoint whose config predates ``chunks`` / ``init_weights`` resumes (they take their defaults)."""
+    config = load_config(SMOKE)
+    train_router(replace(config, steps=2), tmp_path / "run", progress=False)
+    saved = load_checkpoint(tmp_path / "run" / "latest.pt")
+    old = {k: v for k, v in saved.config.items() if k not in ("chunks", "init_weights")}
+    save_checkpoint(tmp_path / "run" / "latest.pt", replace(saved, config=old))
+    assert train_router(replace(config, chunks=2), tmp_path / "run", progress=False).step == 3

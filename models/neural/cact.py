@@ -68,8 +68,11 @@ from .checkpoint import (
     Checkpoint,
     hardware,
     load_checkpoint,
+    load_start,
     load_weights,
     manifest_path,
+    read_init,
+    record_init,
     save_checkpoint,
     save_weights,
 )
@@ -78,9 +81,6 @@ from .decode import Greedy, Sampling
 from .features import Subproblem, build_batch, normalise
 from .policy import RoutingPolicy
 from .train import mean_over_ranks, start_process
-
-#: A fine-tuning run's record of the weights it started from (path and sha256), copied into the manifest.
-INIT = "init.json"
 
 __all__ = ["CACT_LOG_COLUMNS", "CactResult", "export_cact", "router_pomo_step", "train_cact", "validate"]
 
@@ -247,17 +247,6 @@ def _router(config: CactTrainConfig, device) -> RoutingPolicy:
     return load_weights(path, device).train()
 
 
-def _initial_allocator(config: CactTrainConfig, device) -> AllocatorPolicy:
-    """The weights a fine-tuning run starts from (``init_allocator``), checked against the run's architecture."""
-    path = Path(config.init_allocator)
-    if not path.is_file():
-        raise FileNotFoundError(f"init_allocator weights not found: {path}")
-    start = load_allocator_weights(path, device)
-    if start.config != config.allocator:
-        raise ValueError(f"init_allocator {path} has another architecture than the run's 'allocator'.")
-    return start
-
-
 def _broadcast_flag(flag: bool, device, world: int) -> bool:
     """Process 0's ``flag`` on every process."""
     if world == 1:
@@ -306,7 +295,10 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
     torch.manual_seed(config.seed)
     allocator = AllocatorPolicy(config.allocator).to(device)
     if config.init_allocator:
-        allocator.load_state_dict(_initial_allocator(config, device).state_dict())
+        start = load_start(
+            config.init_allocator, load_allocator_weights, config.allocator, "init_allocator", "allocator", device
+        )
+        allocator.load_state_dict(start.state_dict())
     nets = {"allocator": allocator, "baseline": copy.deepcopy(allocator).eval(), "router": _router(config, device)}
     optimizers = {
         "allocator": torch.optim.Adam(allocator.parameters(), lr=config.lr),
@@ -334,8 +326,7 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
         (out_dir / CONFIG).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
         _log(out_dir, step)
         if config.init_allocator and step == 0:  # what a fine-tuning run started from, for the manifest
-            digest = hashlib.sha256(Path(config.init_allocator).read_bytes()).hexdigest()
-            (out_dir / INIT).write_text(json.dumps({"path": config.init_allocator, "sha256": digest}) + "\n")
+            record_init(out_dir, config.init_allocator)
     val_missions = [config.data.draw(np.random.default_rng([config.val_seed, i])) for i in range(config.val_size)]
     info = hardware(device, world)
     router_policy = nets["router"].config_dict()
@@ -439,8 +430,8 @@ def export_cact(run_dir: str | Path, allocator_weights: str | Path, router_weigh
             "reward": "J of Eq. (1) / largest prize; greedy allocation (lambda = 1), greedy routing",
         },
     }
-    if (run_dir / INIT).exists():
-        manifest["init_allocator"] = json.loads((run_dir / INIT).read_text())
+    if (init := read_init(run_dir)) is not None:
+        manifest["init_allocator"] = init
     path = manifest_path(written["allocator"])
     path.write_text(json.dumps(manifest, indent=2) + "\n")
     return path

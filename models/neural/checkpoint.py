@@ -28,9 +28,12 @@ __all__ = [
     "export_weights",
     "hardware",
     "load_checkpoint",
+    "load_start",
     "load_weights",
     "manifest_path",
+    "read_init",
     "read_log",
+    "record_init",
     "save_checkpoint",
     "save_weights",
 ]
@@ -40,6 +43,32 @@ LOG_COLUMNS = ("step", "epoch", "train_reward", "val_reward", "wall_s", "lr")
 #: Version tag of the shipped-weights file.
 WEIGHTS_FORMAT = "uavplan-router-v1"
 LATEST, BEST, LOG, CONFIG = "latest.pt", "best.pt", "log.csv", "config.json"
+#: A fine-tuning run's record of the weights it started from (path and sha256), copied into the manifest.
+INIT = "init.json"
+
+
+def record_init(out_dir: Path, weights: str | Path) -> None:
+    """Write ``out_dir/init.json``: the path and sha256 of the weights a fine-tuning run starts from."""
+    (out_dir / INIT).write_text(json.dumps({"path": str(weights), "sha256": _sha256(Path(weights))}) + "\n")
+
+
+def load_start(path: str | Path, loader, architecture, field: str, part: str, device):
+    """The weights a fine-tuning run starts from: ``loader(path, device)``, refused when the file is
+    missing (``FileNotFoundError``) or its architecture is not the run's ``architecture`` (``ValueError``);
+    ``field`` and ``part`` name the config key and section in the messages."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{field} weights not found: {path}")
+    start = loader(path, device)
+    if start.config != architecture:
+        raise ValueError(f"{field} {path} has another architecture than the run's '{part}'.")
+    return start
+
+
+def read_init(run_dir: Path) -> dict | None:
+    """The run's ``init.json`` (see :func:`record_init`), or ``None`` for a run from scratch."""
+    path = Path(run_dir) / INIT
+    return json.loads(path.read_text()) if path.exists() else None
 
 
 @dataclass(frozen=True)
@@ -147,7 +176,7 @@ def export_weights(run_dir: str | Path, weights: str | Path, which: str = "best"
         raise ValueError("which must be 'best' or 'latest'.")
     run_dir = Path(run_dir)
     checkpoint = load_checkpoint(run_dir / (BEST if which == "best" else LATEST))
-    config = RouterTrainConfig.from_dict(checkpoint.config)
+    config = RouterTrainConfig.from_saved(checkpoint.config)
     policy = RoutingPolicy(config.policy)
     policy.load_state_dict(checkpoint.model)
     weights = save_weights(policy, weights)
@@ -174,6 +203,8 @@ def export_weights(run_dir: str | Path, weights: str | Path, which: str = "best"
             "reward": "prize' - alpha' * length' (normalised frame, mean over the validation set)",
         },
     }
+    if (init := read_init(run_dir)) is not None:
+        manifest["init_weights"] = init
     path = manifest_path(weights)
     path.write_text(json.dumps(manifest, indent=2) + "\n")
     return path

@@ -167,6 +167,15 @@ class RouterTrainConfig:
         ``auto`` (CUDA when available), ``cpu`` or ``cuda``.
     num_threads
         torch intra-op threads per process; 0 leaves torch's default.
+    chunks
+        Each step's sub-problems are sorted by size and rolled out in this many
+        chunks, their gradients summed before the update: the same Eq. (34)
+        step over the same data, with less padding (faster on a CPU).
+    init_weights
+        Router weights (a file of ``uavplan train router`` + export) a
+        fine-tuning run starts from instead of the seed's random weights; the
+        architecture must be ``policy``. Its path and sha256 go to ``init.json``
+        and into the exported manifest. Empty: train from scratch.
     """
 
     policy: PolicyConfig = field(default_factory=PolicyConfig)
@@ -184,9 +193,11 @@ class RouterTrainConfig:
     seed: int = 0
     device: str = "auto"
     num_threads: int = 0
+    chunks: int = 1
+    init_weights: str = ""
 
     def __post_init__(self) -> None:
-        for name in ("steps", "batch_size", "epoch_size", "val_size", "val_every", "checkpoint_every"):
+        for name in ("steps", "batch_size", "epoch_size", "val_size", "val_every", "checkpoint_every", "chunks"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be positive.")
         if not 1 <= self.num_augmentations <= 8:
@@ -206,6 +217,11 @@ class RouterTrainConfig:
     def from_dict(cls, raw: dict) -> RouterTrainConfig:
         """The config from its JSON form; unknown or missing keys raise ``ValueError``."""
         return build_nested(cls, raw, {"policy": PolicyConfig, "data": SubproblemConfig})
+
+    @classmethod
+    def from_saved(cls, raw: dict) -> RouterTrainConfig:
+        """The config of a checkpoint; fields newer than the run take their defaults."""
+        return cls.from_dict(cls().to_dict() | raw)
 
 
 def build_nested(cls, raw: dict, parts: dict):

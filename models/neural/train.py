@@ -20,6 +20,7 @@ validates, logs and writes checkpoints.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -35,17 +36,38 @@ from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from .augment import augment
-from .checkpoint import BEST, CONFIG, LATEST, LOG, LOG_COLUMNS, Checkpoint, hardware, load_checkpoint, save_checkpoint
+from .checkpoint import (
+    BEST,
+    CONFIG,
+    LATEST,
+    LOG,
+    LOG_COLUMNS,
+    Checkpoint,
+    hardware,
+    load_checkpoint,
+    load_start,
+    load_weights,
+    record_init,
+    save_checkpoint,
+)
 from .config import RouterTrainConfig
 from .decode import Greedy, Sampling
-from .features import SubproblemBatch, build_batch, normalise
+from .features import Subproblem, SubproblemBatch, build_batch, normalise
 from .policy import RoutingPolicy
 from .subproblems import draw_subproblems, validation_set
 
-__all__ = ["TrainResult", "evaluate_greedy", "mean_over_ranks", "resolve_device", "start_process", "train_router"]
+__all__ = [
+    "TrainResult",
+    "evaluate_greedy",
+    "mean_over_ranks",
+    "resolve_device",
+    "size_chunks",
+    "start_process",
+    "train_router",
+]
 
 #: Config fields a resumed run may change (everything else must match the checkpoint).
-_RESUMABLE_CHANGES = frozenset({"steps", "val_every", "checkpoint_every", "num_threads"})
+_RESUMABLE_CHANGES = frozenset({"steps", "val_every", "checkpoint_every", "num_threads", "chunks", "init_weights"})
 #: Rows per chunk when scoring the validation set.
 _VAL_CHUNK = 512
 
@@ -87,27 +109,44 @@ def _rows(batch: SubproblemBatch, start: int, stop: int) -> SubproblemBatch:
     return SubproblemBatch(*(getattr(batch, f)[start:stop] for f in batch.__dataclass_fields__))
 
 
+def size_chunks(subs: list[Subproblem], chunks: int) -> list[list[Subproblem]]:
+    """``subs`` sorted by size (stable) and cut into at most ``chunks`` near-equal, non-empty parts."""
+    order = sorted(range(len(subs)), key=lambda i: len(subs[i].targets))
+    return [[subs[i] for i in part] for part in np.array_split(order, min(chunks, len(subs))) if len(part)]
+
+
 def _train_step(model: torch.nn.Module, optimizer, config: RouterTrainConfig, step: int, rank: int, device) -> float:
-    """One step of Eq. (34); returns the mean sampled reward."""
+    """One step of Eq. (34); returns the mean sampled reward.
+
+    With ``config.chunks > 1`` the sub-problems are rolled out in size-sorted
+    chunks (less padding) and the chunks' gradients are summed: the loss is
+    the same mean over all ``batch_size * views`` rollouts.
+    """
     rng = np.random.default_rng([config.seed, step, rank])
     subs = draw_subproblems(config.data, config.batch_size, rng)
     views = config.num_augmentations
-    batch = augment(build_batch([normalise(s) for s in subs]).to(device), views)  # batch_size * views rows
     generator = torch.Generator(device).manual_seed(int(rng.integers(2**62)))
-    result = model(batch, Sampling(generator))
-    reward = result.reward.view(config.batch_size, views)  # [batch, aug]
-    advantage = (reward - reward.mean(1, keepdim=True)).view(-1).float()  # shared baseline R_aug
-    loss = -(advantage * result.log_prob).mean()
     optimizer.zero_grad(set_to_none=True)
-    loss.backward()
+    parts, total = size_chunks(subs, config.chunks), 0.0
+    for index, part in enumerate(parts):
+        batch = augment(build_batch([normalise(s) for s in part]).to(device), views)  # len(part) * views rows
+        # Under DDP, gradients are averaged over the processes once, at the last chunk's backward.
+        sync = index == len(parts) - 1 or not isinstance(model, DistributedDataParallel)
+        with contextlib.nullcontext() if sync else model.no_sync():
+            result = model(batch, Sampling(generator))
+            reward = result.reward.view(len(part), views)  # [chunk, aug]
+            advantage = (reward - reward.mean(1, keepdim=True)).view(-1).float()  # shared baseline R_aug
+            loss = -(advantage * result.log_prob).sum() / (config.batch_size * views)
+            loss.backward()
+        total += float(reward.sum())
     torch.nn.utils.clip_grad_norm_(model.parameters(), config.max_grad_norm)
     optimizer.step()
-    return float(reward.mean())
+    return total / (config.batch_size * views)
 
 
 def _check_resumable(saved: dict, config: RouterTrainConfig) -> None:
-    current = config.to_dict()
-    changed = sorted(k for k in current if current[k] != saved.get(k) and k not in _RESUMABLE_CHANGES)
+    current, defaults = config.to_dict(), RouterTrainConfig().to_dict()  # fields newer than the run: defaults
+    changed = sorted(k for k in current if current[k] != saved.get(k, defaults[k]) and k not in _RESUMABLE_CHANGES)
     if changed:
         raise ValueError(f"cannot resume: {', '.join(changed)} differ(s) from the checkpoint's config.")
 
@@ -177,6 +216,9 @@ def train_router(
     # 1. The policy and the optimiser: fresh from the seed, or the latest checkpoint.
     torch.manual_seed(config.seed)
     policy = RoutingPolicy(config.policy).to(device)
+    if config.init_weights:
+        start = load_start(config.init_weights, load_weights, config.policy, "init_weights", "policy", device)
+        policy.load_state_dict(start.state_dict())
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr)
     step, wall_s, best_val = 0, 0.0, -math.inf
     if resume and (out_dir / LATEST).exists():
@@ -192,6 +234,8 @@ def train_router(
     if rank == 0:
         (out_dir / CONFIG).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
         _start_log(out_dir, step)
+        if config.init_weights and step == 0:  # what a fine-tuning run started from, for the manifest
+            record_init(out_dir, config.init_weights)
         val_batch = build_batch([normalise(s) for s in validation_set(config.data, config.val_size, config.val_seed)])
         val_batch = val_batch.to(device)
     bar = tqdm(total=config.steps, initial=step, disable=not (progress and rank == 0), desc="router", unit="step")
