@@ -179,7 +179,11 @@ def test_fine_tuning_starts_from_init_weights_and_the_manifest_names_them(tmp_pa
     assert max(float((v - initial[k]).abs().max()) for k, v in _parameters(scratch.policy).items()) > 0.1
     assert json.loads((tmp_path / "ft" / "init.json").read_text()) == {"path": str(start), "sha256": digest}
     manifest = json.loads(export_weights(tmp_path / "ft", tmp_path / "w" / "router.pt").read_text())
-    assert manifest["init_weights"]["sha256"] == digest
+    assert manifest["init_weights"]["sha256"] == digest and "manifest" not in manifest["init_weights"]
+    # Fine-tuning that fine-tuned run: its manifest is embedded (the history), since it matches the file.
+    train_router(replace(config, init_weights=str(tmp_path / "w" / "router.pt")), tmp_path / "ft2", progress=False)
+    second = json.loads(export_weights(tmp_path / "ft2", tmp_path / "w2" / "router.pt").read_text())
+    assert second["init_weights"]["manifest"] == manifest
     assert "init_weights" not in json.loads(export_weights(tmp_path / "scratch", tmp_path / "s.pt").read_text())
 
 

@@ -65,6 +65,16 @@ def load_start(path: str | Path, loader, architecture, field: str, part: str, de
     return start
 
 
+def _start_manifest(init: dict) -> dict:
+    """``{"manifest": ...}``: the manifest beside the weights a fine-tuning run started from, when it
+    still describes them (same sha256), so that a manifest tells the whole training history; else ``{}``."""
+    beside = manifest_path(init["path"])
+    if not beside.is_file():
+        return {}
+    manifest = json.loads(beside.read_text())
+    return {"manifest": manifest} if manifest.get("sha256") == init["sha256"] else {}
+
+
 def read_init(run_dir: Path) -> dict | None:
     """The run's ``init.json`` (see :func:`record_init`), or ``None`` for a run from scratch."""
     path = Path(run_dir) / INIT
@@ -204,7 +214,7 @@ def export_weights(run_dir: str | Path, weights: str | Path, which: str = "best"
         },
     }
     if (init := read_init(run_dir)) is not None:
-        manifest["init_weights"] = init
+        manifest["init_weights"] = init | _start_manifest(init)
     path = manifest_path(weights)
     path.write_text(json.dumps(manifest, indent=2) + "\n")
     return path
