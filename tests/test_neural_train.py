@@ -184,6 +184,9 @@ def test_fine_tuning_starts_from_init_weights_and_the_manifest_names_them(tmp_pa
     train_router(replace(config, init_weights=str(tmp_path / "w" / "router.pt")), tmp_path / "ft2", progress=False)
     second = json.loads(export_weights(tmp_path / "ft2", tmp_path / "w2" / "router.pt").read_text())
     assert second["init_weights"]["manifest"] == manifest
+    # A resumed fine-tuning run needs only its checkpoint, not the start file any more.
+    start.unlink()
+    assert train_router(replace(config, init_weights=str(start), steps=4), tmp_path / "ft", progress=False).step == 4
     assert "init_weights" not in json.loads(export_weights(tmp_path / "scratch", tmp_path / "s.pt").read_text())
 
 

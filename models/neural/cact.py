@@ -294,7 +294,8 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
     # 1. The networks and optimisers: fresh from the seed (router from Phase I), or the latest checkpoint.
     torch.manual_seed(config.seed)
     allocator = AllocatorPolicy(config.allocator).to(device)
-    if config.init_allocator:
+    resuming = resume and (out_dir / LATEST).exists()
+    if config.init_allocator and not resuming:  # a resumed run has its weights in the checkpoint
         start = load_start(
             config.init_allocator, load_allocator_weights, config.allocator, "init_allocator", "allocator", device
         )
@@ -305,7 +306,7 @@ def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True
         "router": torch.optim.Adam(nets["router"].parameters(), lr=config.router_lr),
     }
     step, wall_s, best_val = 0, 0.0, -math.inf
-    if resume and (out_dir / LATEST).exists():
+    if resuming:
         saved = load_checkpoint(out_dir / LATEST)
         current, defaults = config.to_dict(), CactTrainConfig().to_dict()  # fields newer than the run: defaults
         changed = sorted(

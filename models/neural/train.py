@@ -216,12 +216,13 @@ def train_router(
     # 1. The policy and the optimiser: fresh from the seed, or the latest checkpoint.
     torch.manual_seed(config.seed)
     policy = RoutingPolicy(config.policy).to(device)
-    if config.init_weights:
+    resuming = resume and (out_dir / LATEST).exists()
+    if config.init_weights and not resuming:  # a resumed run has its weights in the checkpoint
         start = load_start(config.init_weights, load_weights, config.policy, "init_weights", "policy", device)
         policy.load_state_dict(start.state_dict())
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr)
     step, wall_s, best_val = 0, 0.0, -math.inf
-    if resume and (out_dir / LATEST).exists():
+    if resuming:
         saved = load_checkpoint(out_dir / LATEST)
         _check_resumable(saved.config, config)
         policy.load_state_dict(saved.model)
