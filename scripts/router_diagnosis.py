@@ -10,6 +10,9 @@
    by sub-problem size.
 3. Greedy validation reward on the full validation sets of ``configs/router.json`` and
    ``configs/router_finetune.json``, and the share of greedy routes that fly every target.
+4. Tour quality on the clusters of ``kmeans+trans`` vs ``kmeans+alns`` (K = 6, N = 80, the first 6
+   missions of the benchmark set, 3 s each): where both fly the same targets, the router's tour length
+   over ALNS's; and how often ALNS flies more of the cluster.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from models.generate import GeneratorConfig, generate
+from models.generate import GeneratorConfig, generate, generate_set
 from models.neural import Subproblem, load_policy, route_subproblems
 from models.neural.config import load_config
 from models.neural.features import build_batch, normalise
@@ -90,6 +93,23 @@ def validation(policy) -> None:
         print(f"{name}: greedy validation reward {reward:.3f}, greedy routes flying every target {100 * whole:.0f} %")
 
 
+def cluster_tours(count: int = 6) -> None:
+    trans, alns = get_planner("kmeans+trans"), get_planner("kmeans+alns")
+    ratios, more, uavs = [], 0, 0
+    for inst in generate_set(GeneratorConfig(num_targets=80, num_uavs=6), count):
+        ours, theirs = trans.solve(inst, 3.0, 0), alns.solve(inst, 3.0, 0)
+        for k, (a, b) in enumerate(zip(ours.routes, theirs.routes, strict=True)):
+            uavs += 1
+            if set(a) == set(b) and a:
+                ratios.append(route_length(inst, k, a) / route_length(inst, k, b))
+            more += len(b) > len(a)
+    print(
+        f"K = 6, N = 80 ({count} missions, {uavs} UAVs): same targets on {len(ratios)} UAVs, router tour "
+        f"{100 * (np.mean(ratios) - 1):+.1f} % longer than ALNS's (max {100 * (max(ratios) - 1):+.1f} %); "
+        f"ALNS flies more targets on {more}"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default=None, help="router weights (default weights/router.pt)")
@@ -100,6 +120,7 @@ def main() -> None:
     end_of_route(policy)
     share_of_pyvrp(policy)
     validation(policy)
+    cluster_tours()
 
 
 if __name__ == "__main__":

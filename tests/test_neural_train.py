@@ -9,6 +9,7 @@ import socket
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 import torch.multiprocessing as mp
@@ -25,6 +26,7 @@ from models.neural.checkpoint import (
 )
 from models.neural.config import PolicyConfig, RouterTrainConfig, load_config
 from models.neural.decode import Greedy
+from models.neural.features import build_batch, normalise
 from models.neural.policy import RoutingPolicy
 from models.neural.subproblems import draw_subproblems
 from models.neural.train import size_chunks, train_router
@@ -132,8 +134,6 @@ def test_two_process_distributed_training_keeps_ranks_identical(tmp_path):
 
 def test_size_chunks_sort_by_size_and_keep_every_subproblem_once():
     """Chunks hold every sub-problem once, in order of size, in at most ``chunks`` non-empty parts."""
-    import numpy as np
-
     subs = draw_subproblems(load_config(SMOKE).data, 7, np.random.default_rng(3))
     parts = size_chunks(subs, 3)
     assert len(parts) == 3 and all(parts)
@@ -144,13 +144,19 @@ def test_size_chunks_sort_by_size_and_keep_every_subproblem_once():
     assert len(size_chunks(subs, 20)) == 7  # never an empty chunk
 
 
-def _greedy_gradients(config: RouterTrainConfig, monkeypatch) -> dict[str, torch.Tensor]:
-    """The gradients of one Eq. (34) step with greedy rollouts (deterministic, so chunking alone differs)."""
+def _greedy_step(config: RouterTrainConfig, monkeypatch) -> tuple[float, dict[str, torch.Tensor]]:
+    """One Eq. (34) step with greedy rollouts: the logged train reward and the gradients."""
     monkeypatch.setattr(train_module, "Sampling", lambda generator: Greedy())
     torch.manual_seed(0)
     policy = RoutingPolicy(config.policy)
-    train_module._train_step(policy, torch.optim.SGD(policy.parameters(), lr=0.0), config, 0, 0, torch.device("cpu"))
-    return {name: p.grad.clone() for name, p in policy.named_parameters() if p.grad is not None}
+    optimizer = torch.optim.SGD(policy.parameters(), lr=0.0)
+    logged = train_module._train_step(policy, optimizer, config, 0, 0, torch.device("cpu"))
+    return logged, {name: p.grad.clone() for name, p in policy.named_parameters() if p.grad is not None}
+
+
+def _greedy_gradients(config: RouterTrainConfig, monkeypatch) -> dict[str, torch.Tensor]:
+    """The gradients of one Eq. (34) step with greedy rollouts (deterministic, so chunking alone differs)."""
+    return _greedy_step(config, monkeypatch)[1]
 
 
 def test_chunked_step_sums_to_the_same_gradient(monkeypatch):
@@ -162,6 +168,29 @@ def test_chunked_step_sums_to_the_same_gradient(monkeypatch):
     assert any(float(g.abs().max()) > 0 for g in whole.values())  # the test compares real gradients
     for name, grad in whole.items():
         assert torch.allclose(grad, chunked[name], atol=1e-6, rtol=1e-4), name
+
+
+def test_length_weight_shapes_the_training_signal_but_not_the_logged_objective(monkeypatch):
+    """``length_weight`` scales the length term of the advantages only: the same rollouts give other
+    gradients, the logged train reward stays the objective, and the shaped reward is
+    prize' - w * alpha' * length' (the objective itself at w = 1)."""
+    config = replace(load_config(SMOKE), batch_size=6)
+    plain_reward, plain = _greedy_step(config, monkeypatch)
+    shaped_reward, shaped = _greedy_step(replace(config, length_weight=30.0), monkeypatch)
+    assert shaped_reward == pytest.approx(plain_reward, abs=1e-9)
+    assert max(float((plain[name] - shaped[name]).abs().max()) for name in plain) > 1e-6
+    batch = build_batch([normalise(s) for s in draw_subproblems(config.data, 4, np.random.default_rng(5))])
+    result = RoutingPolicy(config.policy)(batch, Greedy())
+    assert torch.equal(train_module._training_reward(result, batch, 1.0), result.reward)
+    expected = result.prize - 30.0 * batch.alpha * result.length
+    assert torch.allclose(train_module._training_reward(result, batch, 30.0), expected)
+    assert bool((result.length > 0).any()) and bool((expected < result.reward).any())
+
+
+@pytest.mark.parametrize("weight", [-1.0, float("inf")])
+def test_a_negative_or_infinite_length_weight_is_refused(weight):
+    with pytest.raises(ValueError, match="length_weight must be finite and >= 0"):
+        replace(load_config(SMOKE), length_weight=weight)
 
 
 def test_fine_tuning_starts_from_init_weights_and_the_manifest_names_them(tmp_path):
@@ -201,10 +230,11 @@ def test_init_weights_of_another_architecture_are_refused(tmp_path):
 
 
 def test_a_run_older_than_the_chunks_option_resumes_with_it(tmp_path):
-    """A checkpoint whose config predates ``chunks`` / ``init_weights`` resumes (they take their defaults)."""
+    """A checkpoint whose config predates ``chunks`` / ``init_weights`` / ``length_weight`` resumes (they
+    take their defaults)."""
     config = load_config(SMOKE)
     train_router(replace(config, steps=2), tmp_path / "run", progress=False)
     saved = load_checkpoint(tmp_path / "run" / "latest.pt")
-    old = {k: v for k, v in saved.config.items() if k not in ("chunks", "init_weights")}
+    old = {k: v for k, v in saved.config.items() if k not in ("chunks", "init_weights", "length_weight")}
     save_checkpoint(tmp_path / "run" / "latest.pt", replace(saved, config=old))
     assert train_router(replace(config, chunks=2), tmp_path / "run", progress=False).step == 3

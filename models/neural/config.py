@@ -176,6 +176,15 @@ class RouterTrainConfig:
         fine-tuning run starts from instead of the seed's random weights; the
         architecture must be ``policy``. Its path and sha256 go to ``init.json``
         and into the exported manifest. Empty: train from scratch.
+    length_weight
+        Weight of the route length in the *training* reward:
+        ``sum p' - length_weight * alpha' * length'``. 1 is the objective of
+        Eq. (10). With alpha = 0.01 the length term is a tiny share of the
+        reward, so the sampled rollouts of one sub-problem differ almost only
+        in prize and the policy learns little about short tours; a larger
+        weight makes tour length a signal of its own. Validation, POMO's
+        choice of the best rollout and inference always use the instance's
+        objective (weight 1).
     """
 
     policy: PolicyConfig = field(default_factory=PolicyConfig)
@@ -195,6 +204,7 @@ class RouterTrainConfig:
     num_threads: int = 0
     chunks: int = 1
     init_weights: str = ""
+    length_weight: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "epoch_size", "val_size", "val_every", "checkpoint_every", "chunks"):
@@ -206,6 +216,8 @@ class RouterTrainConfig:
             raise ValueError("lr and max_grad_norm must be positive.")
         if self.seed < 0 or self.val_seed < 0 or self.num_threads < 0:
             raise ValueError("seed, val_seed and num_threads must be >= 0.")
+        if not (math.isfinite(self.length_weight) and self.length_weight >= 0):
+            raise ValueError("length_weight must be finite and >= 0.")
         if self.device not in DEVICES:
             raise ValueError(f"device must be one of {', '.join(DEVICES)}.")
 

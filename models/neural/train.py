@@ -115,8 +115,15 @@ def size_chunks(subs: list[Subproblem], chunks: int) -> list[list[Subproblem]]:
     return [[subs[i] for i in part] for part in np.array_split(order, min(chunks, len(subs))) if len(part)]
 
 
+def _training_reward(result, batch: SubproblemBatch, length_weight: float) -> torch.Tensor:
+    """``prize' - length_weight * alpha' * length'`` per rollout: the objective when the weight is 1."""
+    if length_weight == 1.0:
+        return result.reward
+    return result.prize - length_weight * batch.alpha * result.length
+
+
 def _train_step(model: torch.nn.Module, optimizer, config: RouterTrainConfig, step: int, rank: int, device) -> float:
-    """One step of Eq. (34); returns the mean sampled reward.
+    """One step of Eq. (34); returns the mean sampled objective (whatever ``length_weight`` is).
 
     With ``config.chunks > 1`` the sub-problems are rolled out in size-sorted
     chunks (less padding) and the chunks' gradients are summed: the loss is
@@ -134,8 +141,9 @@ def _train_step(model: torch.nn.Module, optimizer, config: RouterTrainConfig, st
         sync = index == len(parts) - 1 or not isinstance(model, DistributedDataParallel)
         with contextlib.nullcontext() if sync else model.no_sync():
             result = model(batch, Sampling(generator))
-            reward = result.reward.view(len(part), views)  # [chunk, aug]
-            advantage = (reward - reward.mean(1, keepdim=True)).view(-1).float()  # shared baseline R_aug
+            reward = result.reward.view(len(part), views)  # [chunk, aug], the objective
+            shaped = _training_reward(result, batch, config.length_weight).view(len(part), views)
+            advantage = (shaped - shaped.mean(1, keepdim=True)).view(-1).float()  # shared baseline R_aug
             loss = -(advantage * result.log_prob).sum() / (config.batch_size * views)
             loss.backward()
         total += float(reward.sum())
