@@ -117,8 +117,6 @@ def size_chunks(subs: list[Subproblem], chunks: int) -> list[list[Subproblem]]:
 
 def _training_reward(result, batch: SubproblemBatch, length_weight: float) -> torch.Tensor:
     """``prize' - length_weight * alpha' * length'`` per rollout: the objective when the weight is 1."""
-    if length_weight == 1.0:
-        return result.reward
     return result.prize - length_weight * batch.alpha * result.length
 
 
