@@ -12,7 +12,8 @@ Node numbering
 --------------
 Targets are numbered 0..N-1 in input order. For distance look-ups the
 instance also numbers every UAV's start base N+k and its end base N+K+k, so
-``instance.dist`` is an (N + 2K) x (N + 2K) matrix of Euclidean distances.
+``instance.dist`` is an (N + 2K) x (N + 2K) matrix of Euclidean distances, or the
+``dist_matrix`` given (e.g. obstacle-avoiding distances, :mod:`models.airspace`).
 """
 
 from __future__ import annotations
@@ -63,6 +64,12 @@ class Instance:
         Weights of the distance and the balance penalty in J (Eq. (1)).
     name
         A label for tables and plots.
+    dist_matrix
+        Optional travel distances over :attr:`points`, shape (N + 2K, N + 2K), finite and >= 0
+        (e.g. around no-fly zones, :func:`models.airspace.Airspace.distance_matrix`). ``None``
+        (the default) means straight lines. When given, :attr:`dist` is this matrix (read-only),
+        so every planner that reads :attr:`dist` plans on it; keep it in step with the
+        coordinates when you ``replace()`` them.
     """
 
     depot: np.ndarray
@@ -76,6 +83,7 @@ class Instance:
     alpha: float = 0.01
     beta: float = 0.1
     name: str = field(default="")
+    dist_matrix: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -112,6 +120,18 @@ class Instance:
             bases.setflags(write=False)
             set_(self, attr, bases)
         self._check_values()
+        if self.dist_matrix is not None:
+            set_(self, "dist_matrix", self._checked_matrix(self.dist_matrix))
+
+    def _checked_matrix(self, value) -> np.ndarray:
+        size = self.num_targets + 2 * self.num_uavs
+        matrix = np.array(value, dtype=float)
+        if matrix.shape != (size, size):
+            raise ValueError(f"dist_matrix must be a square matrix over the N + 2K = {size} nodes.")
+        if not (np.isfinite(matrix).all() and (matrix >= 0).all()):
+            raise ValueError("dist_matrix must be finite and >= 0.")
+        matrix.setflags(write=False)
+        return matrix
 
     def _check_values(self) -> None:
         checks = [
@@ -153,7 +173,10 @@ class Instance:
 
     @cached_property
     def dist(self) -> np.ndarray:
-        """Euclidean distance matrix over :attr:`points`, shape (N + 2K, N + 2K)."""
+        """Distance matrix over :attr:`points`, shape (N + 2K, N + 2K): ``dist_matrix`` if given,
+        else Euclidean."""
+        if self.dist_matrix is not None:
+            return self.dist_matrix
         diff = self.points[:, None, :] - self.points[None, :, :]
         dist = np.sqrt((diff**2).sum(-1))
         dist.setflags(write=False)
