@@ -156,3 +156,13 @@ register("mcts+trans-nocurr", lambda: _ablation("mcts+trans-nocurr", "allocator_
 register("mcts+trans-nova", lambda: _ablation("mcts+trans-nova", "allocator_nova.pt", virtual_agent=False))
 register("mcts+trans", lambda: _learned("mcts", True, "mcts+trans"))
 register("mcts+trans-greedy", lambda: _learned("mcts", False, "mcts+trans-greedy"))
+
+
+def _decompose() -> Planner:
+    """``decompose``: PyVRP on groups of neighbouring UAVs until the time limit (large missions)."""
+    from .decompose import DecomposePlanner
+
+    return DecomposePlanner()
+
+
+register("decompose", _decompose)

@@ -85,9 +85,12 @@ class PyVRPPlanner:
         if not (math.isfinite(self.distance_scale) and self.distance_scale > 0):
             raise ValueError("distance_scale must be positive and finite.")
 
-    def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
+    def solve(self, instance: Instance, time_limit: float, seed: int, initial: Plan | None = None) -> Plan:
         """A feasible plan within ``time_limit`` seconds (wall clock, set-up included).
 
+        ``initial``, when given, is PyVRP's warm start (its ``initial_solution``) instead
+        of a random solution improved by one exhaustive local search; its routes should be
+        feasible, and the result is then never worse in PyVRP's integer cost.
         Falls back to dropping targets (and, at worst, to the empty plan) if PyVRP's
         best solution is infeasible in real arithmetic, which the conservative
         rounding should rule out.
@@ -107,7 +110,8 @@ class PyVRPPlanner:
             # PyVRP warns when its penalty on excess distance hits its bound (large prize
             # weights on Chao files); the plan is rechecked below, so the warning is noise here.
             warnings.simplefilter("ignore", category=PenaltyBoundWarning)
-            result = pyvrp.solve(data, stop, seed=seed, collect_stats=False, display=False)
+            start = None if initial is None else _warm_start(data, initial, pyvrp)
+            result = pyvrp.solve(data, stop, seed=seed, collect_stats=False, display=False, initial_solution=start)
         # Vehicle type k is UAV k; client i is target i. Rounding is conservative, so a
         # feasible PyVRP solution should need no repair; an infeasible one gets repaired.
         routes = [()] * instance.num_uavs
@@ -159,6 +163,12 @@ class PyVRPPlanner:
         ]
         locations = [pyvrp.Location(x=float(x), y=float(y)) for x, y in xy]
         return pyvrp.ProblemData(locations, clients, depots, vehicle_types, [dist], [np.zeros_like(dist)])
+
+
+def _warm_start(data, plan: Plan, pyvrp):
+    """``plan`` as a PyVRP ``Solution``: UAV k's route is vehicle type k's, client i is target i."""
+    routes = [pyvrp.Route(data, list(route), k) for k, route in enumerate(plan.routes) if route]
+    return pyvrp.Solution(data, routes)
 
 
 def _prize_weight(instance: Instance, scale: float) -> float:

@@ -1,0 +1,144 @@
+"""Large missions by decomposition: PyVRP on groups of neighbouring UAVs, round after round.
+
+The planner (:class:`DecomposePlanner`) keeps one feasible plan of the whole
+mission and improves it until the time limit (Eq. (1) objective throughout):
+
+1. **Construction** (round 0): the anchors are the barycentres of sweep sectors
+   around the depot (:func:`~models.planners.subproblems.sweep_anchors`); every
+   group of UAVs is solved by PyVRP from scratch over the best targets of its cells.
+2. **Improvement** (rounds 1, 2, ...): the anchors are the route barycentres;
+   the UAVs are grouped anew at random (neighbouring routes together), and each
+   group's sub-problem (its routes plus the unserved targets near them) is
+   re-solved by PyVRP warm-started from the group's current routes.
+3. **Acceptance**: a group's new routes replace its old ones only if the whole
+   plan's objective J does not drop (the balance term Psi couples every UAV, so J
+   is evaluated over the full plan, :class:`~models.planners.subproblems.PlanState`);
+   the plan is feasible and never worse than before at every moment.
+
+The groups of one round are independent (no shared UAV or target), so they are
+solved by ``workers`` processes; their results are offered in group order, so the
+plan does not depend on the number of workers. With ``rounds`` set and the clock
+not binding, a run is bit-for-bit repeatable for a seed.
+
+Memory: no (N + 2K)^2 matrix is built; PyVRP sees sub-instances of at most
+``max_targets`` targets, and unserved targets are assigned to cells with a k-d tree.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from multiprocessing import get_context
+
+import numpy as np
+
+from ..problem import Instance, Plan
+from .base import Deadline
+from .pyvrp_planner import PyVRPPlanner
+from .subproblems import PlanState, SubProblem, group_uavs, sub_problems, sweep_anchors
+
+__all__ = ["DecomposePlanner"]
+
+#: Seconds kept back at the end for collecting results and shutting the workers down.
+_MARGIN_S = 0.1
+#: A sub-problem is not started with less than this many seconds left.
+_MIN_SOLVE_S = 0.05
+
+
+@dataclass(frozen=True)
+class DecomposePlanner:
+    """Decomposition planner for large missions (1,000 targets and more).
+
+    Parameters
+    ----------
+    name
+        Registry name of the planner.
+    group_size
+        UAVs per sub-problem (neighbouring routes solved jointly). Must be >= 1.
+    max_targets
+        Most targets in one sub-problem (the group's routed targets always come in).
+        Must be >= 1.
+    iterations
+        PyVRP iterated-local-search iterations per sub-problem solve (the work limit
+        of one solve). Must be >= 1.
+    rounds
+        Improvement rounds after the construction; 0 means until the time limit.
+    workers
+        Processes solving a round's sub-problems in parallel; 1 solves them in this
+        process. Must be >= 1.
+    """
+
+    name: str = "decompose"
+    group_size: int = 4
+    max_targets: int = 300
+    iterations: int = 1000
+    rounds: int = 0
+    workers: int = 1
+
+    def __post_init__(self) -> None:
+        for field in ("group_size", "max_targets", "iterations", "workers"):
+            if getattr(self, field) < 1:
+                raise ValueError(f"{field} must be >= 1.")
+        if self.rounds < 0:
+            raise ValueError("rounds must be >= 0 (0: until the time limit).")
+
+    def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
+        """A feasible plan within ``time_limit`` seconds; the same plan for a seed when ``rounds`` binds."""
+        deadline = Deadline(time_limit)
+        state = PlanState(instance, Plan.empty(instance))
+        if instance.num_targets == 0:
+            return state.plan(self.name, deadline.elapsed())
+        stop_at = deadline.at - _MARGIN_S
+        anchors = sweep_anchors(instance)
+        pool = _pool(self.workers)
+        try:
+            round_ = 0
+            while time.perf_counter() < stop_at - _MIN_SOLVE_S and (self.rounds == 0 or round_ <= self.rounds):
+                # 1. Group neighbouring UAVs (round 0: sweep sectors; then route barycentres).
+                rng = np.random.default_rng([seed, round_])
+                groups = group_uavs(anchors, self.group_size, rng)
+                problems = sub_problems(state, anchors, groups, self.max_targets)
+                # 2. Solve the independent sub-problems (warm-started from their current routes).
+                seeds = rng.integers(0, 2**31, size=len(problems))
+                warm = round_ > 0
+                tasks = [(p, stop_at, int(s), self.iterations, warm) for p, s in zip(problems, seeds, strict=True)]
+                results = pool.map(_solve, tasks) if pool is not None else map(_solve, tasks)
+                # 3. Accept each group's routes, in group order, where J does not drop.
+                for problem, routes in zip(problems, results, strict=True):
+                    state.offer(problem.uavs.tolist(), [tuple(problem.targets[list(r)]) for r in routes])
+                anchors = state.anchors(anchors)
+                round_ += 1
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
+        return state.plan(self.name, deadline.elapsed())
+
+
+def _pool(workers: int) -> Executor | None:
+    """``workers`` forked processes (one BLAS thread each), or ``None`` for in-process solving."""
+    if workers == 1:
+        return None
+    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("fork"), initializer=_one_thread)
+
+
+def _one_thread() -> None:
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[name] = "1"
+
+
+def _solve(task: tuple[SubProblem, float, int, int, bool]) -> tuple[tuple[int, ...], ...]:
+    """PyVRP on one sub-problem until ``iterations`` or the absolute time ``stop_at``.
+
+    Returns the group's routes in sub-instance indices (its current routes when no
+    time is left). ``perf_counter`` is system-wide on Linux, so ``stop_at`` holds
+    across processes.
+    """
+    problem, stop_at, seed, iterations, warm = task
+    left = stop_at - time.perf_counter()
+    if left < _MIN_SOLVE_S:
+        return problem.initial.routes
+    planner = replace(PyVRPPlanner(), max_iterations=iterations)
+    plan = planner.solve(problem.instance, left, seed, initial=problem.initial if warm else None)
+    return plan.routes

@@ -1,0 +1,205 @@
+"""Sub-problems of a large mission: a few neighbouring UAVs and the targets near them.
+
+The decomposition planner (:mod:`models.planners.decompose`) never builds the
+(N + 2K) x (N + 2K) distance matrix of a large mission. It keeps the plan as a
+:class:`PlanState` (per-UAV route, length and load, computed from coordinates) and
+solves small sub-instances instead:
+
+* every UAV has an *anchor*, the barycentre of its route's targets (or, before it
+  flies anything, of its sweep sector, :func:`sweep_anchors`);
+* a *group* is a few UAVs whose anchors are close (:func:`group_uavs`);
+* a group's sub-problem holds its UAVs, the targets on their routes and the
+  unserved targets whose nearest anchor is one of theirs (a Voronoi cell in
+  anchor space, found with a k-d tree), best prize per unit of demand first.
+
+Groups of one round share no UAV and no target, so their sub-problems are
+independent and can be solved in parallel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..problem import TOLERANCE, Instance, Plan
+
+__all__ = ["PlanState", "SubProblem", "group_uavs", "sub_problems", "sweep_anchors"]
+
+
+@dataclass(frozen=True)
+class SubProblem:
+    """A group's sub-instance and the way back to the whole mission.
+
+    ``targets[i]`` is the mission index of the sub-instance's target i and
+    ``uavs[j]`` the mission index of its UAV j; ``initial`` holds the group's
+    current routes in sub-instance indices (PyVRP's warm start).
+    """
+
+    instance: Instance
+    targets: np.ndarray
+    uavs: np.ndarray
+    initial: Plan
+
+
+class PlanState:
+    """A plan of a whole mission with every term of Eq. (1) kept per UAV.
+
+    The lengths are summed exactly as :func:`models.problem.route_length` sums
+    them, so :meth:`objective` equals ``evaluate(instance, plan).objective``
+    without the dense distance matrix.
+    """
+
+    def __init__(self, instance: Instance, plan: Plan) -> None:
+        self.instance = instance
+        self.routes = [tuple(route) for route in plan.routes]
+        self.length = np.array([self._length(k, r) for k, r in enumerate(self.routes)])
+        self.load = np.array([instance.demand[list(r)].sum() for r in self.routes])
+        self.served = np.zeros(instance.num_targets, dtype=bool)
+        for route in self.routes:
+            self.served[list(route)] = True
+
+    def _length(self, k: int, route) -> float:
+        """Start base -> targets -> end base, 0 for the empty route (as ``route_length``)."""
+        if not route:
+            return 0.0
+        ins = self.instance
+        if getattr(ins, "dist_matrix", None) is not None:  # a given metric: its matrix is there anyway
+            nodes = [ins.start_node(k), *route, ins.end_node(k)]
+            return float(ins.dist[nodes[:-1], nodes[1:]].sum())
+        points = np.concatenate([ins.start[k][None], ins.xy[list(route)], ins.end[k][None]])
+        return float(np.sqrt(((points[1:] - points[:-1]) ** 2).sum(-1)).sum())
+
+    def objective(self, length=None, load=None, served=None) -> float:
+        """J = served prize - alpha * distance - beta * Psi (Eq. (1)), optionally for changed terms."""
+        ins = self.instance
+        length = self.length if length is None else length
+        load = self.load if load is None else load
+        served = self.served if served is None else served
+        usage = np.where(np.isinf(ins.capacity), 0.0, load / ins.capacity)
+        return float(ins.prize[served].sum()) - ins.alpha * float(length.sum()) - ins.beta * float(usage.var())
+
+    def offer(self, uavs, routes) -> bool:
+        """Replace the routes of ``uavs`` by ``routes`` if the plan stays feasible and J does not drop.
+
+        ``routes`` may only use targets that are unserved or on the routes of ``uavs``.
+        """
+        ins = self.instance
+        length, load, served = self.length.copy(), self.load.copy(), self.served.copy()
+        for k in uavs:
+            served[list(self.routes[k])] = False
+        for k, route in zip(uavs, routes, strict=True):
+            if served[list(route)].any() or len(set(route)) != len(route):
+                return False  # a target twice: never accept
+            served[list(route)] = True
+            length[k], load[k] = self._length(k, route), ins.demand[list(route)].sum()
+            if length[k] > ins.range[k] + TOLERANCE or load[k] > ins.capacity[k] + TOLERANCE:
+                return False
+        if self.objective(length, load, served) < self.objective():
+            return False
+        for k, route in zip(uavs, routes, strict=True):
+            self.routes[k] = tuple(route)
+        self.length, self.load, self.served = length, load, served
+        return True
+
+    def plan(self, name: str = "", wall_s: float = 0.0) -> Plan:
+        """The current plan."""
+        return Plan(tuple(self.routes), name, wall_s)
+
+    def anchors(self, previous: np.ndarray) -> np.ndarray:
+        """Each UAV's route barycentre, shape (K, 2); ``previous`` for a UAV that flies nothing."""
+        anchors = np.array(previous, dtype=float)
+        for k, route in enumerate(self.routes):
+            if route:
+                anchors[k] = self.instance.xy[list(route)].mean(axis=0)
+        return anchors
+
+
+def sweep_anchors(instance: Instance) -> np.ndarray:
+    """Anchors before any route: the barycentres of K angular sectors around the depot, (K, 2).
+
+    Targets are sorted by angle around the depot and cut into K consecutive
+    sectors holding shares of the targets proportional to the UAVs' capacities
+    (an unbounded capacity counts as the largest finite one, or 1).
+    """
+    n = instance.num_targets
+    if n == 0:
+        return np.array(instance.start, dtype=float)
+    finite = instance.capacity[np.isfinite(instance.capacity)]
+    weight = np.where(np.isfinite(instance.capacity), instance.capacity, finite.max() if finite.size else 1.0)
+    offset = instance.xy - instance.depot
+    order = np.argsort(np.arctan2(offset[:, 1], offset[:, 0]), kind="stable")
+    cuts = np.rint(np.cumsum(weight) / weight.sum() * n).astype(int)
+    anchors = np.array(instance.start, dtype=float)
+    for k, (lo, hi) in enumerate(zip(np.r_[0, cuts[:-1]], cuts, strict=True)):
+        if hi > lo:
+            anchors[k] = instance.xy[order[lo:hi]].mean(axis=0)
+    return anchors
+
+
+def group_uavs(anchors: np.ndarray, size: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Disjoint groups of ``size`` UAVs (the last ones may be smaller) with close anchors.
+
+    Greedy: a random UAV not yet grouped, with its ``size - 1`` nearest ungrouped
+    UAVs by anchor; repeated until every UAV is in a group.
+    """
+    free = np.ones(len(anchors), dtype=bool)
+    groups = []
+    for k in rng.permutation(len(anchors)):
+        if not free[k]:
+            continue
+        candidates = np.flatnonzero(free)
+        near = candidates[np.argsort(np.linalg.norm(anchors[candidates] - anchors[k], axis=1), kind="stable")]
+        group = np.sort(near[:size])
+        free[group] = False
+        groups.append(group)
+    return groups
+
+
+def sub_problems(state: PlanState, anchors: np.ndarray, groups, max_targets: int) -> list[SubProblem]:
+    """One sub-problem per group: its UAVs, their targets and the unserved targets of their cells.
+
+    An unserved target belongs to the cell of its nearest anchor. A group keeps
+    at most ``max_targets`` targets: all on its routes, then its cells' unserved
+    targets by decreasing prize / demand (ties: nearest first).
+    """
+    ins = state.instance
+    unserved = np.flatnonzero(~state.served)
+    cell = cKDTree(anchors).query(ins.xy[unserved])[1] if unserved.size else np.zeros(0, dtype=int)
+    ratio = ins.prize / np.maximum(ins.demand, 1e-12)
+    problems = []
+    for group in groups:
+        on_routes = [i for k in group for i in state.routes[k]]
+        pool = unserved[np.isin(cell, group)]
+        room = max(0, max_targets - len(on_routes))
+        pool = pool[np.argsort(-ratio[pool], kind="stable")[:room]]
+        targets = np.array(sorted(on_routes) + sorted(pool.tolist()), dtype=int)
+        problems.append(_sub_problem(state, group, targets))
+    return problems
+
+
+def _sub_problem(state: PlanState, group: np.ndarray, targets: np.ndarray) -> SubProblem:
+    """The sub-instance of ``group`` over ``targets`` (mission indices), warm start included."""
+    ins = state.instance
+    local = {int(i): j for j, i in enumerate(targets)}
+    changes = {}
+    if getattr(ins, "dist_matrix", None) is not None:
+        nodes = np.r_[targets, ins.num_targets + group, ins.num_targets + ins.num_uavs + group]
+        changes["dist_matrix"] = ins.dist[np.ix_(nodes, nodes)]
+    sub = Instance(
+        depot=ins.depot,
+        xy=ins.xy[targets],
+        prize=ins.prize[targets],
+        demand=ins.demand[targets],
+        capacity=ins.capacity[group],
+        range=ins.range[group],
+        start=ins.start[group],
+        end=ins.end[group],
+        alpha=ins.alpha,
+        beta=ins.beta,
+        name=f"{ins.name}/uavs-{'-'.join(map(str, group))}",
+        **changes,
+    )
+    initial = Plan(tuple(tuple(local[i] for i in state.routes[k]) for k in group))
+    return SubProblem(sub, targets, group, initial)
