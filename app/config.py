@@ -10,7 +10,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 __all__ = ["Settings", "get_settings"]
@@ -29,13 +29,45 @@ class Settings(BaseSettings):
     )
     weights_dir: Path = Field(default=_ROOT / "weights", description="Shipped and retrained model weights.")
     admin_token: str = Field(default="", description="Bearer token of the /admin routes; empty disables them.")
+    api_keys: str = Field(
+        default="",
+        description="Client keys as name:key,name:key (more can be added with POST /admin/api-keys). With none "
+        "configured the service runs open: no Authorization needed, every client sees every mission.",
+    )
+    cors_origins: str = Field(default="", description="Comma-separated origins allowed by CORS; empty: CORS off.")
+    max_body_bytes: int = Field(
+        default=8 * 1024 * 1024, gt=0, description="Largest request body; larger ones are answered 413 unread."
+    )
+    max_queue_depth: int = Field(
+        default=200,
+        gt=0,
+        description="Queued planning jobs beyond which POST /plan sheds load (503 with Retry-After).",
+    )
+    max_inflight: int = Field(
+        default=1000, gt=0, description="Requests handled at once beyond which the service answers 503."
+    )
+    retry_after_s: int = Field(default=2, gt=0, description="Retry-After (seconds) of every 503.")
+    db_pool_size: int = Field(default=20, gt=0, description="Database connections kept open per process.")
+    db_max_overflow: int = Field(default=10, ge=0, description="Extra connections opened under load per process.")
+    db_pool_timeout_s: float = Field(
+        default=5.0, gt=0, description="Seconds a request waits for a free connection before it is answered 503."
+    )
+    request_threads: int = Field(
+        default=16,
+        gt=0,
+        description="Threads that run database work of requests; at most DB_POOL_SIZE + DB_MAX_OVERFLOW - 4 "
+        "(the embedded worker and the readiness probe keep 4 connections).",
+    )
+    worker_stale_s: float = Field(
+        default=5.0, gt=0, description="/readyz needs a worker heartbeat younger than this (seconds)."
+    )
     device: Literal["auto", "cpu", "cuda"] = Field(
         default="auto",
         description="Torch device of the learned planners (MCTS included) and of training; auto: CUDA when available.",
     )
     max_targets: int = Field(default=1000, gt=0, description="Most targets one mission may have.")
     max_uavs: int = Field(default=50, gt=0, description="Most UAVs one mission may have.")
-    max_time_budget_s: float = Field(default=120.0, gt=0, description="Largest time_budget_s accepted.")
+    max_time_budget_s: float = Field(default=120.0, ge=0.1, description="Largest time_budget_s accepted.")
     overhead_s: float = Field(
         default=1.0,
         ge=0,
@@ -60,6 +92,31 @@ class Settings(BaseSettings):
         "sets the steps (split between Phases II and III in the config's ratio) and the batch size, the router "
         "starts from the active router version; its fixed validation missions decide activation.",
     )
+
+    @model_validator(mode="after")
+    def _pool_fits_threads(self) -> Settings:
+        connections = self.db_pool_size + self.db_max_overflow
+        if self.request_threads + _RESERVED_CONNECTIONS > connections:
+            raise ValueError(
+                f"REQUEST_THREADS ({self.request_threads}) + {_RESERVED_CONNECTIONS} must not exceed "
+                f"DB_POOL_SIZE + DB_MAX_OVERFLOW ({connections})."
+            )
+        return self
+
+    def client_keys(self) -> dict[str, str]:
+        """``API_KEYS`` as {name: key}; raises ValueError on a malformed entry."""
+        keys: dict[str, str] = {}
+        for item in filter(None, (part.strip() for part in self.api_keys.split(","))):
+            name, sep, key = item.partition(":")
+            if not (sep and name and key):
+                raise ValueError(f"API_KEYS entries are name:key, got {item[:20]!r}.")
+            keys[name] = key
+        return keys
+
+
+#: Connections of a process not available to request threads: the embedded worker's claim,
+#: lease heartbeat and worker heartbeat, and the readiness probe.
+_RESERVED_CONNECTIONS = 4
 
 
 @lru_cache

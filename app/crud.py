@@ -19,23 +19,38 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from .schemas import MissionCreate
-from .tables import Job, Mission, ModelVersion, PlanResult, TrainingRun, new_id
+from .tables import ApiKey, Job, Mission, ModelVersion, PlanResult, TrainingRun, WorkerBeat, new_id
 
 __all__ = [
+    "ANYONE",
     "SHIPPED_FILES",
+    "ClientKeyExists",
     "IdempotencyConflict",
     "Outcome",
+    "Overloaded",
     "TrainedVersion",
     "activate",
     "active_model",
+    "add_api_key",
     "allocator_validation_set_key",
+    "beat",
+    "client_of_key",
     "create_training_run",
+    "database_key_names",
+    "drop_worker",
     "file_sha256",
     "finish_training_run",
+    "finished_missions",
     "get_mission",
+    "has_api_keys",
+    "key_sha256",
+    "list_api_keys",
     "list_missions",
     "list_model_versions",
+    "live_workers",
+    "queued_plans",
     "register_shipped_weights",
+    "revoke_api_key",
     "submit_mission",
     "validation_set_key",
 ]
@@ -47,22 +62,45 @@ class IdempotencyConflict(Exception):
     """An Idempotency-Key reused with a different request body."""
 
 
+class Overloaded(Exception):
+    """The planning queue is full: the mission was not stored."""
+
+
 def _hash(request: MissionCreate) -> str:
     return hashlib.sha256(json.dumps(request.model_dump(mode="json"), sort_keys=True).encode()).hexdigest()
 
 
-def submit_mission(session: Session, request: MissionCreate, key: str | None) -> tuple[Mission, bool]:
-    """Store a mission and its planning job; with a known ``key``, the earlier mission instead.
+def _scoped_key(key: str | None, owner: str | None) -> str | None:
+    """The stored idempotency key: a client's own (two clients may use the same key)."""
+    if key is None or owner is None:
+        return key
+    return f"{owner}:{hashlib.sha256(key.encode()).hexdigest()}"
+
+
+def submit_mission(
+    session: Session,
+    request: MissionCreate,
+    key: str | None,
+    owner: str | None = None,
+    max_queue_depth: int | None = None,
+) -> tuple[Mission, bool]:
+    """Store a mission of client ``owner`` and its planning job; with a known ``key`` (of the same
+    client), the earlier mission instead.
 
     Returns ``(mission, created)``. Raises :class:`IdempotencyConflict` when ``key`` names a
-    mission with a different request.
+    mission with a different request, and :class:`Overloaded` (storing nothing) when
+    ``max_queue_depth`` planning jobs or more are queued already.
     """
     digest = _hash(request)
+    key = _scoped_key(key, owner)
     if key is not None:
         existing = session.scalar(select(Mission).where(Mission.idempotency_key == key))
         if existing is not None:
             return _replay(existing, digest)
-    mission = Mission(request=request.model_dump(mode="json"), request_hash=digest, idempotency_key=key)
+    if max_queue_depth is not None and queued_plans(session) >= max_queue_depth:
+        session.rollback()
+        raise Overloaded
+    mission = Mission(request=request.model_dump(mode="json"), request_hash=digest, idempotency_key=key, owner=owner)
     session.add(mission)
     try:
         session.flush()
@@ -80,21 +118,45 @@ def _replay(mission: Mission, digest: str) -> tuple[Mission, bool]:
     return mission, False
 
 
-def get_mission(session: Session, mission_id: str) -> tuple[Mission, PlanResult | None] | None:
-    """The mission and its plan (None while unfinished), or None when there is no such mission."""
+def queued_plans(session: Session) -> int:
+    """How many planning jobs wait for a worker."""
+    return session.scalar(select(func.count()).select_from(Job).where(Job.status == "queued", Job.kind == "plan")) or 0
+
+
+#: ``owner`` of the reads below when the service runs open: every mission is visible.
+ANYONE = object()
+
+
+def _visible(owner):
+    return True if owner is ANYONE else Mission.owner == owner
+
+
+def get_mission(session: Session, mission_id: str, owner=ANYONE) -> tuple[Mission, PlanResult | None] | None:
+    """The mission and its plan (None while unfinished), or None when there is no such mission of
+    client ``owner`` (:data:`ANYONE`: of any client)."""
     session.rollback()  # a fresh snapshot: see what workers committed since
     mission = session.get(Mission, mission_id)
-    if mission is None:
+    if mission is None or (owner is not ANYONE and mission.owner != owner):
         return None
     return mission, session.get(PlanResult, mission_id)
 
 
-def list_missions(session: Session, skip: int, limit: int) -> tuple[list[tuple[Mission, PlanResult | None]], int]:
-    """A page of missions, newest first, and the total count."""
-    count = session.scalar(select(func.count()).select_from(Mission)) or 0
+def finished_missions(session: Session, mission_ids: list[str]) -> list[str]:
+    """Those of ``mission_ids`` that are done or failed."""
+    session.rollback()
+    query = select(Mission.id).where(Mission.id.in_(mission_ids), Mission.status.in_(("done", "failed")))
+    return list(session.scalars(query))
+
+
+def list_missions(
+    session: Session, skip: int, limit: int, owner=ANYONE
+) -> tuple[list[tuple[Mission, PlanResult | None]], int]:
+    """A page of client ``owner``'s missions (:data:`ANYONE`: everyone's), newest first, and their count."""
+    count = session.scalar(select(func.count()).select_from(Mission).where(_visible(owner))) or 0
     rows = session.execute(
         select(Mission, PlanResult)
         .outerjoin(PlanResult, PlanResult.mission_id == Mission.id)
+        .where(_visible(owner))
         .order_by(Mission.created_at.desc(), Mission.id)
         .offset(skip)
         .limit(limit)
@@ -315,3 +377,86 @@ def finish_training_run(
 
 def now() -> float:
     return time.time()
+
+
+# -- client keys -----------------------------------------------------------------------
+class ClientKeyExists(Exception):
+    """A client name that has a key already."""
+
+
+def key_sha256(key: str) -> str:
+    """The stored form of a client key."""
+    return hashlib.sha256(key.encode("utf-8", "surrogatepass")).hexdigest()
+
+
+def add_api_key(session: Session, name: str) -> str:
+    """A new random key for client ``name``, stored as its sha256; returns the key (shown once).
+    Raises :class:`ClientKeyExists` when ``name`` has an unrevoked key."""
+    import secrets
+
+    key = secrets.token_urlsafe(32)
+    existing = session.scalar(select(ApiKey).where(ApiKey.name == name))
+    if existing is not None and existing.revoked_at is None:
+        session.rollback()
+        raise ClientKeyExists
+    if existing is not None:  # a revoked client gets a new key under the same name
+        existing.key_sha256, existing.created_at, existing.revoked_at = key_sha256(key), time.time(), None
+    else:
+        session.add(ApiKey(name=name, key_sha256=key_sha256(key)))
+    try:
+        session.commit()
+    except IntegrityError:
+        session.rollback()
+        raise ClientKeyExists from None
+    return key
+
+
+def revoke_api_key(session: Session, name: str) -> bool:
+    """Revoke client ``name``'s key; False when it has none (or it was revoked already)."""
+    result = session.execute(
+        update(ApiKey).where(ApiKey.name == name, ApiKey.revoked_at.is_(None)).values(revoked_at=time.time())
+    )
+    session.commit()
+    return result.rowcount == 1
+
+
+def list_api_keys(session: Session) -> list[ApiKey]:
+    """Every key added through the admin API, revoked ones included, oldest first."""
+    return list(session.scalars(select(ApiKey).order_by(ApiKey.id)))
+
+
+def database_key_names(session: Session) -> set[str]:
+    """Names of the clients with an unrevoked database key."""
+    return set(session.scalars(select(ApiKey.name).where(ApiKey.revoked_at.is_(None))))
+
+
+def has_api_keys(session: Session) -> bool:
+    """Whether any unrevoked database key exists."""
+    return session.scalar(select(ApiKey.id).where(ApiKey.revoked_at.is_(None)).limit(1)) is not None
+
+
+def client_of_key(session: Session, key: str) -> str | None:
+    """The client whose unrevoked database key is ``key``, or None."""
+    return session.scalar(select(ApiKey.name).where(ApiKey.key_sha256 == key_sha256(key), ApiKey.revoked_at.is_(None)))
+
+
+# -- worker heartbeats -------------------------------------------------------------------
+def beat(session: Session, worker: str) -> None:
+    """Record that ``worker`` is alive now."""
+    now_ = time.time()
+    result = session.execute(update(WorkerBeat).where(WorkerBeat.name == worker).values(heartbeat_at=now_))
+    if result.rowcount == 0:
+        session.add(WorkerBeat(name=worker, started_at=now_, heartbeat_at=now_))
+    session.commit()
+
+
+def drop_worker(session: Session, worker: str) -> None:
+    """Forget ``worker`` (it stopped)."""
+    session.execute(WorkerBeat.__table__.delete().where(WorkerBeat.name == worker))
+    session.commit()
+
+
+def live_workers(session: Session, stale_s: float) -> int:
+    """Workers whose last heartbeat is younger than ``stale_s`` seconds."""
+    since = time.time() - stale_s
+    return session.scalar(select(func.count()).select_from(WorkerBeat).where(WorkerBeat.heartbeat_at >= since)) or 0

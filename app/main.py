@@ -1,28 +1,43 @@
 """The FastAPI application: ``create_app(settings)``; served by ``uavplan serve`` (uvicorn).
 
 Start-up applies the Alembic migrations, registers the shipped weights, and (by default) starts
-the embedded worker; ``GET /healthz`` answers 200 once that is done. Importing this module
-imports neither torch nor any planner.
+the embedded, supervised worker. ``GET /livez`` answers while the process does; ``GET /readyz``
+(alias ``/healthz``) answers 200 only while the database answers and a worker has a fresh
+heartbeat. A database that is away, a connection pool that stays full or a full planning queue
+is a 503 with ``Retry-After``, never a 500. Importing this module imports neither torch nor any
+planner.
 """
 
 from __future__ import annotations
 
+import json
+import logging
 import math
 import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
+from anyio.to_thread import current_default_thread_limiter
 from fastapi import FastAPI, Request, status
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import InterfaceError, OperationalError
+from sqlalchemy.exc import TimeoutError as PoolTimeout
 
 from . import crud
 from .api.routes import admin, health, missions, models
 from .config import Settings, get_settings
-from .db import make_engine, make_session_factory, upgrade
+from .db import engine_for, make_session_factory, upgrade
+from .limits import RequestLimits
+from .waiter import MissionWaiter
 
 __all__ = ["create_app"]
+
+log = logging.getLogger("uavplan.api")
+
+#: The longest input an error message quotes (characters of its JSON form).
+ECHO_CHARS = 100
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -31,21 +46,27 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         cfg = app.state.settings
-        engine = make_engine(cfg.database_url)
+        current_default_thread_limiter().total_tokens = cfg.request_threads
+        engine = engine_for(cfg)
         upgrade(engine)
         app.state.sessions = make_session_factory(engine)
         with app.state.sessions() as session:
             for kind in crud.SHIPPED_FILES:
                 crud.register_shipped_weights(session, cfg.weights_dir, kind)
+            if not (app.state.settings_keys or crud.has_api_keys(session)):
+                log.warning("no client keys configured (API_KEYS): the service runs open, every client sees all")
+        app.state.waiter = MissionWaiter(app.state.sessions, min(cfg.poll_s, 0.1))
+        await app.state.waiter.start()
         stop = None
         if cfg.embedded_worker:
             from .worker import start_embedded
 
-            thread, stop, ready = start_embedded(cfg, app.state.sessions)
+            thread, stop, ready = start_embedded(cfg, app.state.sessions, on_finish=app.state.waiter.notify)
             threading.Thread(target=lambda: ready.wait() and app.state.ready.set(), daemon=True).start()
         else:
             app.state.ready.set()
         yield
+        await app.state.waiter.stop()
         if stop is not None:
             stop.set()
             thread.join(timeout=5)
@@ -57,17 +78,66 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version="0.1.0",
         lifespan=lifespan,
     )
-    app.state.settings = settings or get_settings()
+    cfg = settings or get_settings()
+    app.state.settings = cfg
+    app.state.settings_keys = {crud.key_sha256(key): name for name, key in cfg.client_keys().items()}
     app.state.ready = threading.Event()
     app.add_exception_handler(RequestValidationError, _validation_error)
+    app.add_exception_handler(OperationalError, _unavailable)
+    app.add_exception_handler(InterfaceError, _unavailable)
+    app.add_exception_handler(PoolTimeout, _unavailable)
+    app.add_exception_handler(crud.Overloaded, _overloaded)
     for module in (health, missions, models, admin):
         app.include_router(module.router)
+    origins = [o.strip() for o in cfg.cors_origins.split(",") if o.strip()]
+    if origins:
+        from fastapi.middleware.cors import CORSMiddleware
+
+        app.add_middleware(CORSMiddleware, allow_origins=origins, allow_methods=["*"], allow_headers=["*"])
+    app.add_middleware(
+        RequestLimits,
+        max_body_bytes=cfg.max_body_bytes,
+        max_inflight=cfg.max_inflight,
+        retry_after_s=cfg.retry_after_s,
+    )
     return app
 
 
+def _retry_after(request: Request) -> dict[str, str]:
+    return {"Retry-After": str(request.app.state.settings.retry_after_s)}
+
+
+async def _unavailable(request: Request, exc: Exception) -> JSONResponse:
+    """The database is away or its pool stayed full: 503, retry later."""
+    log.warning("%s %s: database unavailable (%s)", request.method, request.url.path, type(exc).__name__)
+    return JSONResponse(
+        {"detail": "Database unavailable; retry later"}, status.HTTP_503_SERVICE_UNAVAILABLE, _retry_after(request)
+    )
+
+
+async def _overloaded(request: Request, exc: Exception) -> JSONResponse:
+    return JSONResponse(
+        {"detail": "Planning queue full; retry later"}, status.HTTP_503_SERVICE_UNAVAILABLE, _retry_after(request)
+    )
+
+
 async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
-    """422 with FastAPI's usual ``detail`` list; a non-finite input (NaN, inf) is echoed as a string."""
-    return JSONResponse({"detail": _finite(jsonable_encoder(exc.errors()))}, status.HTTP_422_UNPROCESSABLE_CONTENT)
+    """422 with FastAPI's usual ``detail`` list; inputs are quoted only as a short prefix, and a
+    non-finite input (NaN, inf) as a string."""
+    errors = [_short_input(error) for error in exc.errors()]
+    return JSONResponse({"detail": _finite(jsonable_encoder(errors))}, status.HTTP_422_UNPROCESSABLE_CONTENT)
+
+
+def _short_input(error: dict) -> dict:
+    if "input" not in error:
+        return error
+    try:
+        text = json.dumps(jsonable_encoder(error["input"]))
+    except (TypeError, ValueError):
+        text = repr(error["input"])
+    if len(text) <= ECHO_CHARS:
+        return error
+    return {**error, "input": text[:ECHO_CHARS] + "..."}
 
 
 def _finite(value):

@@ -11,7 +11,13 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 __all__ = [
+    "ApiKeyCreate",
+    "ApiKeyCreated",
+    "ApiKeyPublic",
+    "ApiKeysPublic",
+    "ErrorCode",
     "LonLat",
+    "Message",
     "MissionCreate",
     "MissionPublic",
     "MissionSummary",
@@ -19,6 +25,7 @@ __all__ = [
     "ModelVersionPublic",
     "ModelVersionRef",
     "ModelVersionsPublic",
+    "Readiness",
     "RetrainCreate",
     "Target",
     "TrainingRunPublic",
@@ -27,7 +34,20 @@ __all__ = [
     "UnservedTarget",
 ]
 
-_STRICT = ConfigDict(allow_inf_nan=False, extra="forbid")
+#: Strict types (no numbers as strings, no booleans as numbers), no NaN or infinity, no unknown fields.
+_STRICT = ConfigDict(allow_inf_nan=False, extra="forbid", strict=True)
+#: The largest prize, demand and capacity accepted: every value the planners handle exactly.
+MAX_AMOUNT = 1e6
+#: The smallest capacity accepted (in the demand's unit).
+MIN_CAPACITY = 1e-3
+#: The Earth's equatorial circumference, km: the longest range that means anything.
+MAX_RANGE_KM = 40075.017
+#: The shortest range accepted, km (1 m).
+MIN_RANGE_KM = 1e-3
+#: The shortest time budget accepted, seconds.
+MIN_TIME_BUDGET_S = 0.1
+#: The largest objective weight accepted (alpha per km, beta).
+MAX_WEIGHT = 1e3
 Status = Literal["queued", "running", "done", "failed"]
 
 
@@ -43,8 +63,10 @@ class Target(LonLat):
     """A target: where, how much it is worth (prize) and what it needs delivered (demand)."""
 
     id: str = Field(min_length=1, max_length=64, description="The client's own id.")
-    prize: float = Field(default=1.0, ge=0, description="Value of serving the target (rescue priority).")
-    demand: float = Field(default=0.0, ge=0, description="Payload it needs, in the fleet's capacity unit (e.g. kg).")
+    prize: float = Field(default=1.0, ge=0, le=MAX_AMOUNT, description="Value of serving the target (rescue priority).")
+    demand: float = Field(
+        default=0.0, ge=0, le=MAX_AMOUNT, description="Payload it needs, in the fleet's capacity unit (e.g. kg)."
+    )
 
 
 class UAVIn(BaseModel):
@@ -52,8 +74,15 @@ class UAVIn(BaseModel):
 
     model_config = _STRICT
     id: str = Field(min_length=1, max_length=64, description="The client's own id.")
-    capacity: float = Field(gt=0, description="Payload capacity, same unit as demand.")
-    range_km: float = Field(gt=0, description="Longest route it may fly, km measured geodesically (WGS84).")
+    capacity: float = Field(
+        ge=MIN_CAPACITY, le=MAX_AMOUNT, description="Payload capacity, same unit as demand.", examples=[18.0]
+    )
+    range_km: float = Field(
+        ge=MIN_RANGE_KM,
+        le=MAX_RANGE_KM,
+        description="Longest route it may fly, km measured geodesically (WGS84); at most the Earth's circumference.",
+        examples=[40.0],
+    )
     start: LonLat | None = Field(default=None, description="Start base; default the depot.")
     end: LonLat | None = Field(default=None, description="End base; default the depot.")
 
@@ -81,14 +110,19 @@ _EXAMPLE = {
 class MissionCreate(BaseModel):
     """The body of POST /plan."""
 
-    model_config = ConfigDict(allow_inf_nan=False, extra="forbid", json_schema_extra={"examples": [_EXAMPLE]})
+    model_config = ConfigDict(**_STRICT, json_schema_extra={"examples": [_EXAMPLE]})
     depot: LonLat
-    targets: list[Target] = Field(description="Targets; ids unique.")
-    fleet: list[UAVIn] = Field(min_length=1, description="UAVs; ids unique; at least one.")
-    time_budget_s: float = Field(gt=0, description="Seconds the whole request may take (planner gets less).")
-    planner: str | None = Field(default=None, description="Planner name; default: the best for the size.")
-    alpha: float = Field(default=0.01, ge=0, description="Objective weight of distance, per km.")
-    beta: float = Field(default=0.1, ge=0, description="Objective weight of the load-balance variance.")
+    targets: list[Target] = Field(description="Targets; ids unique (at most MAX_TARGETS).")
+    fleet: list[UAVIn] = Field(min_length=1, description="UAVs; ids unique; at least one (at most MAX_UAVS).")
+    time_budget_s: float = Field(
+        ge=MIN_TIME_BUDGET_S,
+        description="Seconds the whole request may take (planner gets less); at least 0.1, at most MAX_TIME_BUDGET_S.",
+    )
+    planner: str | None = Field(
+        default=None, max_length=200, description="Planner name; default: the best for the size."
+    )
+    alpha: float = Field(default=0.01, ge=0, le=MAX_WEIGHT, description="Objective weight of distance, per km.")
+    beta: float = Field(default=0.1, ge=0, le=MAX_WEIGHT, description="Objective weight of the load-balance variance.")
 
     @field_validator("targets")
     @classmethod
@@ -143,12 +177,18 @@ class MissionSummary(BaseModel):
     timings: dict[str, float]
 
 
+#: Why a mission failed: ``planner_error`` (the planner or the checks raised), ``gave_up`` (its job
+#: was claimed MAX_ATTEMPTS times without finishing).
+ErrorCode = Literal["planner_error", "gave_up"]
+
+
 class MissionPublic(BaseModel):
     id: str
     status: Status
     created_at: float
     finished_at: float | None = None
-    error: str | None = None
+    error_code: ErrorCode | None = Field(default=None, description="Why it failed (null unless failed).")
+    error: str | None = Field(default=None, description="One line saying why it failed (the log has the rest).")
     model_version_id: int | None = Field(
         default=None,
         description="The learned-model version that planned it (the active one at job start): the allocator "
@@ -188,6 +228,7 @@ class RetrainCreate(BaseModel):
 
     model_config = ConfigDict(
         extra="forbid",
+        strict=True,
         json_schema_extra={"examples": [{"model": "router", "steps": 20}, {"model": "c-act", "steps": 20}]},
     )
     model: Literal["router", "c-act"] = Field(
@@ -196,6 +237,7 @@ class RetrainCreate(BaseModel):
     steps: int = Field(
         default=20,
         gt=0,
+        le=1_000_000,
         description="Training steps (at most the configured limit); c-act: Phases II + III, split in the config's "
         "ratio.",
     )
@@ -216,3 +258,44 @@ class TrainingRunPublic(BaseModel):
     activated: bool | None = Field(description="Whether the new version became active (val_reward >= baseline).")
     created_at: float
     finished_at: float | None
+
+
+class Message(BaseModel):
+    """An error answer: ``detail`` says what is wrong in one line."""
+
+    detail: str
+
+
+class Readiness(BaseModel):
+    """GET /readyz: whether the service can plan now, and why not."""
+
+    status: Literal["ok", "unavailable", "starting"]
+    database: Literal["ok", "unavailable"]
+    workers: int = Field(description="Workers with a heartbeat younger than WORKER_STALE_S.")
+    auth: Literal["keys", "open"] = Field(description="open: no client key is configured, every client sees all.")
+
+
+class ApiKeyCreate(BaseModel):
+    """The body of POST /admin/api-keys: a new client's name (its missions are tagged with it)."""
+
+    model_config = _STRICT
+    name: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$", description="The client's name.")
+
+
+class ApiKeyCreated(BaseModel):
+    """A new client key: shown once, stored only as its sha256."""
+
+    name: str
+    key: str = Field(description="Send as Authorization: Bearer <key>.")
+
+
+class ApiKeyPublic(BaseModel):
+    name: str
+    source: Literal["settings", "database"] = Field(description="API_KEYS, or added through the admin API.")
+    created_at: float | None
+    revoked_at: float | None
+
+
+class ApiKeysPublic(BaseModel):
+    data: list[ApiKeyPublic]
+    count: int

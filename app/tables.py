@@ -13,7 +13,7 @@ from typing import Any
 from sqlalchemy import JSON, Boolean, Float, ForeignKey, Index, Integer, String, Text, text
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-__all__ = ["Base", "Job", "Mission", "ModelVersion", "PlanResult", "TrainingRun", "new_id"]
+__all__ = ["ApiKey", "Base", "Job", "Mission", "ModelVersion", "PlanResult", "TrainingRun", "WorkerBeat", "new_id"]
 
 
 def new_id() -> str:
@@ -26,7 +26,8 @@ class Base(DeclarativeBase):
 
 
 class Mission(Base):
-    """One POST /plan: the request as sent, and its status (queued, running, done, failed)."""
+    """One POST /plan: the request as sent, its status (queued, running, done, failed) and the client
+    that sent it (``owner``, the API key's name; None while the service runs open)."""
 
     __tablename__ = "missions"
 
@@ -36,9 +37,11 @@ class Mission(Base):
     request_hash: Mapped[str] = mapped_column(String(64))
     idempotency_key: Mapped[str | None] = mapped_column(String(255), unique=True)
     error: Mapped[str | None] = mapped_column(Text)
+    error_code: Mapped[str | None] = mapped_column(String(32))
     created_at: Mapped[float] = mapped_column(Float, default=time.time, index=True)
     finished_at: Mapped[float | None] = mapped_column(Float)
     model_version_id: Mapped[int | None] = mapped_column(ForeignKey("model_versions.id"))
+    owner: Mapped[str | None] = mapped_column(String(64), index=True)
 
 
 class PlanResult(Base):
@@ -123,3 +126,25 @@ class TrainingRun(Base):
     activated: Mapped[bool | None] = mapped_column(Boolean)
     created_at: Mapped[float] = mapped_column(Float, default=time.time)
     finished_at: Mapped[float | None] = mapped_column(Float)
+
+
+class ApiKey(Base):
+    """A client key added through the admin API: its name and the sha256 of the key (never the key)."""
+
+    __tablename__ = "api_keys"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    name: Mapped[str] = mapped_column(String(64), unique=True)
+    key_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    created_at: Mapped[float] = mapped_column(Float, default=time.time)
+    revoked_at: Mapped[float | None] = mapped_column(Float)
+
+
+class WorkerBeat(Base):
+    """A live worker and its last heartbeat (epoch seconds); ``/readyz`` needs a fresh one."""
+
+    __tablename__ = "workers"
+
+    name: Mapped[str] = mapped_column(String(255), primary_key=True)
+    started_at: Mapped[float] = mapped_column(Float, default=time.time)
+    heartbeat_at: Mapped[float] = mapped_column(Float, index=True)

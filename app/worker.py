@@ -21,7 +21,7 @@ import os
 import socket
 import threading
 import time
-import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,13 +52,38 @@ def _claimable(now: float):
     return or_(Job.status == "queued", and_(Job.status == "running", Job.lease_until < now))
 
 
-class Worker:
-    """One worker loop over the jobs table."""
+#: Seconds between two heartbeats of a worker in the ``workers`` table (and ticks of a job's holder).
+BEAT_S = 1.0
+#: Longest pause of the loop after repeated errors (seconds); it doubles from POLL_S up to this.
+MAX_BACKOFF_S = 5.0
 
-    def __init__(self, settings: Settings, sessions: sessionmaker[Session], name: str | None = None) -> None:
+
+def _one_line(exc: BaseException) -> str:
+    """``Type: first line of the message``, at most 300 characters: what a client may read."""
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0] if text else ''}"[:300].rstrip(": ")
+
+
+class Worker:
+    """One worker loop over the jobs table.
+
+    The loop survives every exception (logged with the job and mission, then a back-off), and a
+    heartbeat thread records the worker in the ``workers`` table while the loop (or the job it
+    runs) is alive; ``on_finish(mission_id)`` is called after a mission is done or failed.
+    """
+
+    def __init__(
+        self,
+        settings: Settings,
+        sessions: sessionmaker[Session],
+        name: str | None = None,
+        on_finish: Callable[[str], None] | None = None,
+    ) -> None:
         self.settings = settings
         self.sessions = sessions
         self.name = name or f"{socket.gethostname()}:{os.getpid()}:{new_id()[:6]}"
+        self.on_finish = on_finish
+        self.alive_at = time.monotonic()
 
     # -- claiming and holding --------------------------------------------------------
     def claim(self) -> Claim | None:
@@ -101,12 +126,34 @@ class Worker:
             return result.rowcount == 1
 
     def _hold(self, claim: Claim, done: threading.Event) -> None:
-        while not done.wait(self.settings.lease_s / 3):
+        """Renew the job's lease every LEASE_S / 3 while it runs; tick ``alive_at`` every second."""
+        renew_at = time.monotonic() + self.settings.lease_s / 3
+        while not done.wait(min(BEAT_S, self.settings.lease_s / 3)):
+            self.alive_at = time.monotonic()
+            if self.alive_at < renew_at:
+                continue
+            renew_at = self.alive_at + self.settings.lease_s / 3
             try:
                 if not self.heartbeat(claim):
                     return
-            except OperationalError:
-                log.warning("heartbeat of job %s failed; retrying", claim.job_id)
+            except Exception:
+                log.warning("heartbeat of job %s failed; retrying", claim.job_id, exc_info=True)
+
+    def _beat(self, stop: threading.Event) -> None:
+        """Record this worker in the ``workers`` table every second while its loop is alive."""
+        while not stop.wait(BEAT_S):
+            if time.monotonic() - self.alive_at > self.settings.worker_stale_s:
+                continue  # a stuck loop stops beating: /readyz will say so
+            try:
+                with self.sessions() as session:
+                    crud.beat(session, self.name)
+            except Exception:
+                log.debug("worker heartbeat failed", exc_info=True)
+        try:
+            with self.sessions() as session:
+                crud.drop_worker(session, self.name)
+        except Exception:
+            log.debug("could not drop worker %s", self.name, exc_info=True)
 
     # -- the loop ----------------------------------------------------------------------
     def run_once(self) -> bool:
@@ -119,33 +166,56 @@ class Worker:
         holder.start()
         try:
             if claim.attempts > self.settings.max_attempts:
-                self._fail(claim, f"gave up after {claim.attempts - 1} attempts")
+                self._fail(claim, "gave_up", f"gave up after {claim.attempts - 1} attempts")
             elif claim.kind == "plan":
                 self._plan(claim)
             else:
                 from .training import run_training  # lazy: the only path to torch
 
                 run_training(self, claim)
+        except OperationalError:
+            raise  # the database, not the job: the loop backs off and the lease brings the job back
         except Exception as exc:  # a bug or bad data: record it, never lose the job silently
-            log.exception("job %s failed", claim.job_id)
-            self._fail(claim, f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}")
+            log.exception("job %s (%s) failed", claim.job_id, self._subject(claim))
+            self._fail(claim, "planner_error", _one_line(exc))
         finally:
             done.set()
         return True
 
+    def _subject(self, claim: Claim) -> str:
+        """``mission <id>`` or ``training run <id>`` of a claimed job, for the log."""
+        try:
+            with self.sessions() as session:
+                job = session.get(Job, claim.job_id)
+                if job is not None and job.mission_id is not None:
+                    return f"mission {job.mission_id}"
+                return f"training run {job.training_run_id}" if job is not None else "?"
+        except Exception:
+            return "?"
+
     def run(self, stop: threading.Event, ready: threading.Event | None = None) -> None:
-        """Work until ``stop`` is set; sets ``ready`` once the planners are warmed up."""
+        """Work until ``stop`` is set; sets ``ready`` once the planners are warmed up.
+
+        Every exception is logged and followed by a pause that doubles from POLL_S up to
+        :data:`MAX_BACKOFF_S`; the first job that runs resets it.
+        """
         warm_up()
+        self.alive_at = time.monotonic()
+        beating = threading.Thread(target=self._beat, args=(stop,), name=f"beat-{self.name}", daemon=True)
+        beating.start()
         if ready is not None:
             ready.set()
+        pause = self.settings.poll_s
         while not stop.is_set():
+            self.alive_at = time.monotonic()
             try:
                 worked = self.run_once()
-            except OperationalError:
-                log.exception("database unavailable; retrying")
-                worked = False
+                pause = self.settings.poll_s
+            except Exception:
+                log.exception("worker %s: the loop failed; retrying in %.1f s", self.name, pause)
+                worked, pause = False, min(2 * pause, MAX_BACKOFF_S)
             if not worked:
-                stop.wait(self.settings.poll_s)
+                stop.wait(pause)
 
     # -- job kinds --------------------------------------------------------------------
     def _plan(self, claim: Claim) -> None:
@@ -178,6 +248,14 @@ class Worker:
                 .where(Mission.id == mission_id)
                 .values(status="done", finished_at=time.time(), model_version_id=outcome.model_version_id)
             )
+        self._finished(mission_id)
+
+    def _finished(self, mission_id: str) -> None:
+        if self.on_finish is not None:
+            try:
+                self.on_finish(mission_id)
+            except Exception:
+                log.debug("on_finish(%s) failed", mission_id, exc_info=True)
 
     def _finish_job(self, session: Session, claim: Claim, status: str) -> bool:
         result = session.execute(
@@ -187,16 +265,18 @@ class Worker:
         )
         return result.rowcount == 1
 
-    def _fail(self, claim: Claim, error: str) -> None:
+    def _fail(self, claim: Claim, code: str, error: str) -> None:
+        """End the job and its mission (or training run) as failed with ``code`` and a one-line ``error``."""
         with self.sessions() as session, session.begin():
             if not self._finish_job(session, claim, "failed"):
                 return
             job = session.get(Job, claim.job_id)
+            mission_id = job.mission_id
             if job.mission_id is not None:
                 session.execute(
                     update(Mission)
                     .where(Mission.id == job.mission_id)
-                    .values(status="failed", error=error, finished_at=time.time())
+                    .values(status="failed", error=error, error_code=code, finished_at=time.time())
                 )
             if job.training_run_id is not None:
                 session.execute(
@@ -204,6 +284,8 @@ class Worker:
                     .where(TrainingRun.id == job.training_run_id)
                     .values(status="failed", error=error, finished_at=time.time())
                 )
+        if mission_id is not None:
+            self._finished(mission_id)
 
 
 def _version_file(version) -> VersionFile | None:
@@ -239,15 +321,27 @@ def warm_up() -> None:
 
 
 def start_embedded(
-    settings: Settings, sessions: sessionmaker[Session]
+    settings: Settings, sessions: sessionmaker[Session], on_finish: Callable[[str], None] | None = None
 ) -> tuple[threading.Thread, threading.Event, threading.Event]:
-    """A worker thread inside the web process; returns (thread, stop, ready)."""
+    """A supervised worker thread inside the web process; returns (supervisor, stop, ready).
+
+    The supervisor restarts the worker's thread whenever it ends before ``stop`` is set.
+    """
     stop, ready = threading.Event(), threading.Event()
-    thread = threading.Thread(
-        target=Worker(settings, sessions).run, args=(stop, ready), name="uavplan-worker", daemon=True
-    )
-    thread.start()
-    return thread, stop, ready
+    worker = Worker(settings, sessions, on_finish=on_finish)
+
+    def supervise() -> None:
+        while not stop.is_set():
+            thread = threading.Thread(target=worker.run, args=(stop, ready), name="uavplan-worker", daemon=True)
+            thread.start()
+            thread.join()
+            if not stop.is_set():
+                log.error("worker thread %s ended; restarting it", worker.name)
+                stop.wait(settings.poll_s)
+
+    supervisor = threading.Thread(target=supervise, name="uavplan-worker-supervisor", daemon=True)
+    supervisor.start()
+    return supervisor, stop, ready
 
 
 def serve_workers() -> None:
@@ -255,11 +349,11 @@ def serve_workers() -> None:
     import signal
 
     from .config import get_settings
-    from .db import make_engine, make_session_factory, upgrade
+    from .db import engine_for, make_session_factory, upgrade
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     settings = get_settings()
-    engine = make_engine(settings.database_url)
+    engine = engine_for(settings)
     upgrade(engine)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):

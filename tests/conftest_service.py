@@ -123,7 +123,9 @@ def client(database_url, tmp_path_factory) -> Iterator[TestClient]:
 
 
 def wait_ready(test_client, timeout: float = 30.0) -> None:
+    """Until /readyz answers 200 (/livez for an app without an embedded worker: none is ready then)."""
+    probe = "/readyz" if test_client.app.state.settings.embedded_worker else "/livez"
     deadline = time.monotonic() + timeout
-    while test_client.get("/healthz").status_code != 200:
+    while test_client.get(probe).status_code != 200:
         assert time.monotonic() < deadline, "service did not become ready"
         time.sleep(0.05)

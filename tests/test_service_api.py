@@ -168,11 +168,51 @@ BAD_INPUTS = {
         ["body", "fleet", 0, "range_km"],
         "finite number",
     ),
-    "zero_capacity": (lambda b: b["fleet"][0].update(capacity=0), ["body", "fleet", 0, "capacity"], "greater than 0"),
+    "zero_capacity": (
+        lambda b: b["fleet"][0].update(capacity=0),
+        ["body", "fleet", 0, "capacity"],
+        "greater than or equal to 0.001",
+    ),
+    "capacity_over_a_million": (
+        lambda b: b["fleet"][0].update(capacity=1e17),
+        ["body", "fleet", 0, "capacity"],
+        "less than or equal to 1000000",
+    ),
+    "capacity_as_string": (
+        lambda b: b["fleet"][0].update(capacity="10"),
+        ["body", "fleet", 0, "capacity"],
+        "valid number",
+    ),
+    "capacity_as_boolean": (
+        lambda b: b["fleet"][0].update(capacity=True),
+        ["body", "fleet", 0, "capacity"],
+        "valid number",
+    ),
+    "range_over_the_earths_circumference": (
+        lambda b: b["fleet"][0].update(range_km=1e308),
+        ["body", "fleet", 0, "range_km"],
+        "less than or equal to 40075.017",
+    ),
+    "prize_over_a_million": (
+        lambda b: b["targets"][0].update(prize=1e308),
+        ["body", "targets", 0, "prize"],
+        "less than or equal to 1000000",
+    ),
+    "demand_over_a_million": (
+        lambda b: b["targets"][0].update(demand=1e16),
+        ["body", "targets", 0, "demand"],
+        "less than or equal to 1000000",
+    ),
+    "id_as_number": (lambda b: b["targets"][0].update(id=7), ["body", "targets", 0, "id"], "valid string"),
+    "subnormal_budget": (
+        lambda b: b.update(time_budget_s=5e-324),
+        ["body", "time_budget_s"],
+        "greater than or equal to 0.1",
+    ),
     "duplicate_target_id": (lambda b: b["targets"][1].update(id="T0"), ["body", "targets"], "duplicate target id 'T0'"),
     "duplicate_uav_id": (lambda b: b["fleet"][1].update(id="UAV-1"), ["body", "fleet"], "duplicate UAV id 'UAV-1'"),
     "empty_fleet": (lambda b: b.update(fleet=[]), ["body", "fleet"], "at least 1 item"),
-    "zero_budget": (lambda b: b.update(time_budget_s=0), ["body", "time_budget_s"], "greater than 0"),
+    "zero_budget": (lambda b: b.update(time_budget_s=0), ["body", "time_budget_s"], "greater than or equal to 0.1"),
     "budget_over_limit": (lambda b: b.update(time_budget_s=31), ["body", "time_budget_s"], "at most 30 s is allowed"),
     "too_many_targets": (
         lambda b: b.update(targets=[{**b["targets"][0], "id": f"X{i}"} for i in range(401)]),

@@ -31,11 +31,12 @@ def _serve(env: dict[str, str], log: Path, *extra: str) -> tuple[subprocess.Pope
     port = _free_port()
     proc = _start(["serve", "--port", str(port), "--log-level", "warning", *extra], env, log)
     url = f"http://127.0.0.1:{port}"
+    probe = "/livez" if "--no-worker" in extra else "/readyz"  # no worker: never ready on its own
     deadline = time.monotonic() + 60
     while True:
         assert proc.poll() is None, log.read_text()
         try:
-            if httpx.get(f"{url}/healthz", timeout=1).status_code == 200:
+            if httpx.get(f"{url}{probe}", timeout=1).status_code == 200:
                 return proc, url
         except httpx.TransportError:
             pass

@@ -1,8 +1,17 @@
-"""Dependency aliases of the routes: ``SettingsDep``, ``SessionDep``, ``AdminDep``."""
+"""Dependency aliases of the routes: ``SettingsDep``, ``SessionDep``, ``ClientDep``, ``AdminDep``.
+
+Client keys: ``API_KEYS`` (settings) and the keys added through ``POST /admin/api-keys`` (stored as
+their sha256). With none configured the service runs open and ``ClientDep`` is
+:data:`app.crud.ANYONE`; otherwise it is the caller's client name, and a request without a valid
+``Authorization: Bearer <key>`` is a 401. Keys and the admin token are compared as bytes in
+constant time.
+"""
 
 from __future__ import annotations
 
 import hmac
+import threading
+import time
 from collections.abc import Iterator
 from typing import Annotated
 
@@ -10,9 +19,13 @@ from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
+from .. import crud
 from ..config import Settings
 
-__all__ = ["AdminDep", "SessionDep", "SettingsDep"]
+__all__ = ["AdminDep", "ClientDep", "SessionDep", "SettingsDep", "auth_mode", "owner_of"]
+
+#: Seconds the answer "does the database hold client keys?" is reused.
+_KEYS_CACHE_S = 2.0
 
 
 def get_app_settings(request: Request) -> Settings:
@@ -25,6 +38,58 @@ def get_session(request: Request) -> Iterator[Session]:
 
 
 _bearer = HTTPBearer(auto_error=False)
+_cache_lock = threading.Lock()
+
+
+def _same(a: str, b: str) -> bool:
+    return hmac.compare_digest(a.encode("utf-8", "surrogatepass"), b.encode("utf-8", "surrogatepass"))
+
+
+def auth_mode(request: Request) -> str:
+    """``keys`` when any client key is configured (settings or database), else ``open``."""
+    state = request.app.state
+    if state.settings_keys:
+        return "keys"
+    with _cache_lock:
+        checked_at, has_keys = getattr(state, "db_keys_cache", (-1e9, False))
+    if time.monotonic() - checked_at > _KEYS_CACHE_S:
+        with state.sessions() as session:
+            has_keys = crud.has_api_keys(session)
+        with _cache_lock:
+            state.db_keys_cache = (time.monotonic(), has_keys)
+    return "keys" if has_keys else "open"
+
+
+def forget_key_cache(request: Request) -> None:
+    """Make the next request look the database keys up again (after one was added or revoked)."""
+    with _cache_lock:
+        request.app.state.db_keys_cache = (-1e9, False)
+
+
+def require_client(
+    request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
+) -> object:
+    """The caller's client name, or :data:`crud.ANYONE` while the service runs open; 401 otherwise."""
+    if auth_mode(request) == "open":
+        return crud.ANYONE
+    if credentials is None or credentials.scheme.lower() != "bearer":
+        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "Not authenticated", headers={"WWW-Authenticate": "Bearer"})
+    presented = crud.key_sha256(credentials.credentials)
+    found = None
+    for digest, name in request.app.state.settings_keys.items():  # every entry: constant time per key
+        if _same(presented, digest):
+            found = name
+    if found is None:
+        with request.app.state.sessions() as session:
+            found = crud.client_of_key(session, credentials.credentials)
+    if found is None:
+        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "Invalid client key", headers={"WWW-Authenticate": "Bearer"})
+    return found
+
+
+def owner_of(client: object) -> str | None:
+    """The ``owner`` stored on a mission this client creates (None while the service runs open)."""
+    return None if client is crud.ANYONE else str(client)
 
 
 def require_admin(
@@ -34,10 +99,11 @@ def require_admin(
     """401 without a bearer token, 403 with a wrong one (or when ADMIN_TOKEN is unset)."""
     if credentials is None or credentials.scheme.lower() != "bearer":
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "Not authenticated", headers={"WWW-Authenticate": "Bearer"})
-    if not settings.admin_token or not hmac.compare_digest(credentials.credentials, settings.admin_token):
+    if not settings.admin_token or not _same(credentials.credentials, settings.admin_token):
         raise HTTPException(status.HTTP_403_FORBIDDEN, "Invalid admin token")
 
 
 SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 SessionDep = Annotated[Session, Depends(get_session)]
+ClientDep = Annotated[object, Depends(require_client)]
 AdminDep = Depends(require_admin)

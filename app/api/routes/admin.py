@@ -1,19 +1,49 @@
-"""POST /admin/retrain and GET /admin/training-runs/{id} (bearer token: ADMIN_TOKEN)."""
+"""The admin API (bearer token: ADMIN_TOKEN): retraining runs and client keys.
+
+POST /admin/retrain, GET /admin/training-runs/{id}; POST /admin/api-keys (a new client key, shown
+once), GET /admin/api-keys, DELETE /admin/api-keys/{name} (revoke).
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Response, status
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Path, Request, Response, status
 from fastapi.exceptions import RequestValidationError
 
 from ... import crud
-from ...schemas import RetrainCreate, TrainingRunPublic
+from ...schemas import (
+    ApiKeyCreate,
+    ApiKeyCreated,
+    ApiKeyPublic,
+    ApiKeysPublic,
+    Message,
+    RetrainCreate,
+    TrainingRunPublic,
+)
 from ...tables import TrainingRun
-from ..deps import AdminDep, SessionDep, SettingsDep
+from ..deps import AdminDep, SessionDep, SettingsDep, forget_key_cache
 
-router = APIRouter(prefix="/admin", tags=["admin"], dependencies=[AdminDep])
+router = APIRouter(
+    prefix="/admin",
+    tags=["admin"],
+    dependencies=[AdminDep],
+    responses={
+        401: {"model": Message, "description": "No bearer token"},
+        403: {"model": Message, "description": "Wrong admin token, or ADMIN_TOKEN unset"},
+        503: {"model": Message, "description": "Database unavailable; see Retry-After"},
+    },
+)
+RunId = Annotated[int, Path(ge=1, le=2**31 - 1, description="The training run's id.")]
+ClientName = Annotated[str, Path(min_length=1, max_length=64, description="The client's name.")]
 
 
-@router.post("/retrain", status_code=status.HTTP_202_ACCEPTED, response_model=TrainingRunPublic)
+@router.post(
+    "/retrain",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=TrainingRunPublic,
+    responses={413: {"model": Message, "description": "Request body over MAX_BODY_BYTES"}},
+)
 def retrain(body: RetrainCreate, session: SessionDep, settings: SettingsDep, response: Response) -> TrainingRunPublic:
     """Queue a training run of the router or (``model: "c-act"``) of the allocator; a worker trains,
     validates and registers a new model version, active only if it validates at least as well."""
@@ -33,11 +63,65 @@ def retrain(body: RetrainCreate, session: SessionDep, settings: SettingsDep, res
     return TrainingRunPublic.model_validate(run, from_attributes=True)
 
 
-@router.get("/training-runs/{run_id}", response_model=TrainingRunPublic, responses={404: {"description": "Not found"}})
-def read_training_run(run_id: int, session: SessionDep) -> TrainingRunPublic:
+@router.get(
+    "/training-runs/{run_id}",
+    response_model=TrainingRunPublic,
+    responses={404: {"model": Message, "description": "Not found"}},
+)
+def read_training_run(run_id: RunId, session: SessionDep) -> TrainingRunPublic:
     """A training run's status and progress (step, steps, validation reward)."""
     session.rollback()
     run = session.get(TrainingRun, run_id)
     if run is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "Training run not found")
     return TrainingRunPublic.model_validate(run, from_attributes=True)
+
+
+@router.post(
+    "/api-keys",
+    status_code=status.HTTP_201_CREATED,
+    response_model=ApiKeyCreated,
+    responses={
+        409: {"model": Message, "description": "The client has a key already"},
+        413: {"model": Message, "description": "Request body over MAX_BODY_BYTES"},
+    },
+)
+def add_api_key(body: ApiKeyCreate, request: Request, session: SessionDep, settings: SettingsDep) -> ApiKeyCreated:
+    """A new client and its key (shown only in this answer; stored as its sha256)."""
+    if body.name in settings.client_keys():
+        raise HTTPException(status.HTTP_409_CONFLICT, f"Client '{body.name}' has a key in API_KEYS")
+    try:
+        key = crud.add_api_key(session, body.name)
+    except crud.ClientKeyExists:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"Client '{body.name}' has a key already") from None
+    forget_key_cache(request)
+    return ApiKeyCreated(name=body.name, key=key)
+
+
+@router.get("/api-keys", response_model=ApiKeysPublic)
+def read_api_keys(session: SessionDep, settings: SettingsDep) -> ApiKeysPublic:
+    """Every client: those of API_KEYS and those added here (revoked ones with ``revoked_at``); no keys."""
+    data = [ApiKeyPublic(name=n, source="settings", created_at=None, revoked_at=None) for n in settings.client_keys()]
+    data += [
+        ApiKeyPublic(name=k.name, source="database", created_at=k.created_at, revoked_at=k.revoked_at)
+        for k in crud.list_api_keys(session)
+    ]
+    return ApiKeysPublic(data=data, count=len(data))
+
+
+@router.delete(
+    "/api-keys/{name}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    responses={
+        404: {"model": Message, "description": "No unrevoked key of that client in the database"},
+        409: {"model": Message, "description": "The client's key is in API_KEYS (change the setting)"},
+    },
+)
+def revoke_api_key(name: ClientName, request: Request, session: SessionDep, settings: SettingsDep) -> Response:
+    """Revoke a client's key: it is a 401 from now on; its missions stay."""
+    if name in settings.client_keys():
+        raise HTTPException(status.HTTP_409_CONFLICT, f"Client '{name[:64]}' has its key in API_KEYS")
+    if not crud.revoke_api_key(session, name):
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "No such client key")
+    forget_key_cache(request)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)

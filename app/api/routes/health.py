@@ -1,15 +1,57 @@
-"""GET /healthz: 200 once migrations ran and the embedded worker (if any) is warm, else 503."""
+"""Probes in the Kubernetes convention: ``/livez`` (the process answers) and ``/readyz`` (it can
+plan: started, the database answers and a worker has a heartbeat younger than WORKER_STALE_S);
+``/healthz`` is an alias of ``/readyz``."""
 
 from __future__ import annotations
 
+import anyio
+from anyio.to_thread import run_sync
 from fastapi import APIRouter, Request, Response, status
+
+from ... import crud
+from ...schemas import Readiness
+from ..deps import auth_mode
 
 router = APIRouter(tags=["health"])
 
+#: The readiness probe's own thread (it must answer while request threads are busy).
+_PROBE = anyio.CapacityLimiter(1)
 
-@router.get("/healthz", responses={503: {"description": "Starting up"}})
-def healthz(request: Request, response: Response) -> dict[str, str]:
-    ready = request.app.state.ready.is_set()
-    if not ready:
+
+@router.get("/livez", responses={200: {"description": "The process answers"}})
+async def livez() -> dict[str, str]:
+    """200 while the process answers; it asks nothing of the database."""
+    return {"status": "ok"}
+
+
+def _probe(request: Request) -> tuple[int, str]:
+    settings = request.app.state.settings
+    with request.app.state.sessions() as session:
+        return crud.live_workers(session, settings.worker_stale_s), auth_mode(request)
+
+
+_UNREADY = {503: {"model": Readiness, "description": "Starting, database unavailable, or no live worker"}}
+
+
+@router.get("/readyz", response_model=Readiness, responses=_UNREADY)
+async def readyz(request: Request, response: Response) -> Readiness:
+    """200 once started, while the database answers and a worker has a fresh heartbeat; else 503."""
+    try:
+        with anyio.fail_after(3):
+            workers, auth = await run_sync(_probe, request, limiter=_PROBE, abandon_on_cancel=True)
+        database = "ok"
+    except Exception:
+        workers, auth, database = 0, "keys" if request.app.state.settings_keys else "open", "unavailable"
+    started = request.app.state.ready.is_set()
+    ok = started and database == "ok" and workers > 0
+    if not ok:
         response.status_code = status.HTTP_503_SERVICE_UNAVAILABLE
-    return {"status": "ok" if ready else "starting"}
+        response.headers["Retry-After"] = str(request.app.state.settings.retry_after_s)
+    state = "ok" if ok else "starting" if not started else "unavailable"
+    return Readiness(status=state, database=database, workers=workers, auth=auth)
+
+
+@router.get("/healthz", response_model=Readiness, responses=_UNREADY)
+async def healthz(request: Request, response: Response) -> Readiness:
+    """Alias of ``/readyz``."""
+    return await readyz(request, response)

@@ -1,4 +1,10 @@
-"""POST /plan, GET /missions, GET /missions/{id}, GET /missions/{id}/routes.geojson."""
+"""POST /plan, GET /missions, GET /missions/{id}, GET /missions/{id}/routes.geojson.
+
+``POST /plan`` is asynchronous: its database work runs on the request threads (at most
+REQUEST_THREADS at once, each for one short transaction), and while it waits for the plan it holds
+neither a thread nor a connection (:class:`app.waiter.MissionWaiter`). Every mission belongs to the
+client whose key created it; another client's mission is a 404.
+"""
 
 from __future__ import annotations
 
@@ -6,17 +12,25 @@ import json
 import time
 from typing import Annotated
 
-from fastapi import APIRouter, Header, HTTPException, Query, Request, Response, status
+from fastapi import APIRouter, Header, HTTPException, Path, Query, Request, Response, status
+from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 
 from ... import crud
 from ...geojson import GEOJSON_MEDIA_TYPE, routes_geojson
-from ...schemas import MissionCreate, MissionPublic, MissionsPublic
-from ..deps import SessionDep, SettingsDep
+from ...schemas import Message, MissionCreate, MissionPublic, MissionsPublic
+from ..deps import ClientDep, SessionDep, SettingsDep, owner_of
 
 router = APIRouter(tags=["missions"])
 
 _NOT_FOUND = "Mission not found"
+MissionId = Annotated[str, Path(min_length=1, max_length=64, description="The mission's id.")]
+
+#: Answers every client route may give beside its own.
+COMMON = {
+    401: {"model": Message, "description": "Client keys are configured and none (or a wrong one) was sent"},
+    503: {"model": Message, "description": "Database unavailable or overloaded; see Retry-After"},
+}
 
 
 def _public(mission, result, with_request: bool = False) -> MissionPublic:
@@ -25,6 +39,7 @@ def _public(mission, result, with_request: bool = False) -> MissionPublic:
         status=mission.status,
         created_at=mission.created_at,
         finished_at=mission.finished_at,
+        error_code=mission.error_code,
         error=mission.error,
         model_version_id=mission.model_version_id,
         summary=result.summary if result is not None else None,
@@ -47,11 +62,22 @@ def _check_limits(body: MissionCreate, settings) -> None:
         errors.append((("body", "time_budget_s"), f"at most {settings.max_time_budget_s:g} s is allowed"))
     if body.planner is not None and body.planner not in served_planners():
         known = ", ".join(served_planners())
-        errors.append((("body", "planner"), f"unknown planner '{body.planner}' (known: {known})"))
+        errors.append((("body", "planner"), f"unknown planner '{body.planner[:60]}' (known: {known})"))
     if errors:
         raise RequestValidationError(
             [{"type": "value_error", "loc": loc, "msg": msg, "input": None} for loc, msg in errors]
         )
+
+
+def _submit(request: Request, body: MissionCreate, key: str | None, owner: str | None) -> tuple:
+    settings = request.app.state.settings
+    with request.app.state.sessions() as session:
+        return crud.submit_mission(session, body, key, owner, settings.max_queue_depth)
+
+
+def _read(request: Request, mission_id: str, client: object):
+    with request.app.state.sessions() as session:
+        return crud.get_mission(session, mission_id, client)
 
 
 @router.post(
@@ -59,37 +85,37 @@ def _check_limits(body: MissionCreate, settings) -> None:
     status_code=status.HTTP_201_CREATED,
     response_model=MissionPublic,
     responses={
-        200: {"description": "Idempotent retry: the mission first created with this key, finished"},
-        202: {"description": "Accepted (?wait=false, or not finished within time_budget_s + grace)"},
-        409: {"description": "Idempotency-Key reused with a different body"},
+        200: {"model": MissionPublic, "description": "Idempotent retry: the mission first created with this key"},
+        202: {"model": MissionPublic, "description": "Accepted (?wait=false, or not finished within the wait)"},
+        409: {"model": Message, "description": "Idempotency-Key reused with a different body"},
+        413: {"model": Message, "description": "Request body over MAX_BODY_BYTES"},
         422: {"description": "Invalid request: the field and the reason"},
+        **COMMON,
     },
 )
-def plan(
+async def plan(
     body: MissionCreate,
     request: Request,
     response: Response,
-    session: SessionDep,
     settings: SettingsDep,
+    client: ClientDep,
     wait: Annotated[bool, Query(description="Wait for the plan (201), or answer 202 at once.")] = True,
     idempotency_key: Annotated[str | None, Header(max_length=255)] = None,
 ) -> MissionPublic:
-    """Plan a mission. Waits up to ``time_budget_s`` + ``WAIT_GRACE_S`` for the plan (201), else 202."""
+    """Plan a mission. Waits up to ``time_budget_s`` + ``WAIT_GRACE_S`` for the plan (201), else 202.
+
+    503 with ``Retry-After`` when MAX_QUEUE_DEPTH planning jobs are queued already (nothing is
+    stored: retry with the same Idempotency-Key).
+    """
     deadline = time.monotonic() + body.time_budget_s + settings.wait_grace_s
     _check_limits(body, settings)
     try:
-        mission, created = crud.submit_mission(session, body, idempotency_key)
+        mission, created = await run_in_threadpool(_submit, request, body, idempotency_key, owner_of(client))
     except crud.IdempotencyConflict:
         raise HTTPException(status.HTTP_409_CONFLICT, "Idempotency-Key was used with a different request") from None
-    found = (mission, None)
-    while wait and time.monotonic() < deadline:
-        found = crud.get_mission(session, mission.id)
-        if found[0].status in ("done", "failed"):
-            break
-        time.sleep(0.05)
-    else:
-        found = crud.get_mission(session, mission.id)
-    mission, result = found
+    if wait and mission.status not in ("done", "failed"):
+        await request.app.state.waiter.wait(mission.id, deadline - time.monotonic())
+    mission, result = await run_in_threadpool(_read, request, mission.id, client)
     if mission.status in ("done", "failed"):
         response.status_code = status.HTTP_201_CREATED if created else status.HTTP_200_OK
     else:
@@ -98,21 +124,26 @@ def plan(
     return _public(mission, result)
 
 
-@router.get("/missions", response_model=MissionsPublic)
+@router.get("/missions", response_model=MissionsPublic, responses=COMMON)
 def read_missions(
     session: SessionDep,
-    skip: Annotated[int, Query(ge=0)] = 0,
+    client: ClientDep,
+    skip: Annotated[int, Query(ge=0, le=1_000_000_000)] = 0,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
 ) -> MissionsPublic:
-    """Missions, newest first."""
-    rows, count = crud.list_missions(session, skip, limit)
+    """The caller's missions (everyone's while the service runs open), newest first."""
+    rows, count = crud.list_missions(session, skip, limit, client)
     return MissionsPublic(data=[_public(m, r) for m, r in rows], count=count)
 
 
-@router.get("/missions/{mission_id}", response_model=MissionPublic, responses={404: {"description": _NOT_FOUND}})
-def read_mission(mission_id: str, session: SessionDep) -> MissionPublic:
+@router.get(
+    "/missions/{mission_id}",
+    response_model=MissionPublic,
+    responses={404: {"model": Message, "description": _NOT_FOUND}, **COMMON},
+)
+def read_mission(mission_id: MissionId, session: SessionDep, client: ClientDep) -> MissionPublic:
     """One mission with its request and, once done, its summary."""
-    found = crud.get_mission(session, mission_id)
+    found = crud.get_mission(session, mission_id, client)
     if found is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, _NOT_FOUND)
     return _public(*found, with_request=True)
@@ -123,13 +154,15 @@ def read_mission(mission_id: str, session: SessionDep) -> MissionPublic:
     response_class=Response,
     responses={
         200: {"content": {GEOJSON_MEDIA_TYPE: {}}, "description": "RFC 7946 FeatureCollection"},
-        404: {"description": _NOT_FOUND},
-        409: {"description": "Mission not finished"},
+        404: {"model": Message, "description": _NOT_FOUND},
+        409: {"model": Message, "description": "Mission not finished"},
+        **COMMON,
     },
 )
-def read_routes(mission_id: str, session: SessionDep) -> Response:
-    """Per-UAV LineStrings and per-target Points, WGS84 [lon, lat]."""
-    found = crud.get_mission(session, mission_id)
+def read_routes(mission_id: MissionId, session: SessionDep, client: ClientDep) -> Response:
+    """Per-UAV LineStrings (MultiLineStrings where a route crosses the antimeridian) and per-target
+    Points, WGS84 [lon, lat]."""
+    found = crud.get_mission(session, mission_id, client)
     if found is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, _NOT_FOUND)
     mission, result = found

@@ -6,13 +6,14 @@ from fastapi import APIRouter
 
 from ... import crud
 from ...schemas import ModelVersionPublic, ModelVersionsPublic
-from ..deps import SessionDep
+from ..deps import ClientDep, SessionDep
+from .missions import COMMON
 
 router = APIRouter(tags=["models"])
 
 
-@router.get("/models", response_model=ModelVersionsPublic)
-def read_models(session: SessionDep) -> ModelVersionsPublic:
+@router.get("/models", response_model=ModelVersionsPublic, responses=COMMON)
+def read_models(session: SessionDep, client: ClientDep) -> ModelVersionsPublic:
     """Every model version, oldest first; ``active`` marks the one planning uses."""
     versions = crud.list_model_versions(session)
     data = [ModelVersionPublic.model_validate(v, from_attributes=True) for v in versions]
