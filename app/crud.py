@@ -431,8 +431,9 @@ def database_key_names(session: Session) -> set[str]:
 
 
 def has_api_keys(session: Session) -> bool:
-    """Whether any unrevoked database key exists."""
-    return session.scalar(select(ApiKey.id).where(ApiKey.revoked_at.is_(None)).limit(1)) is not None
+    """Whether a key was ever added through the admin API (revoking every key does not open the
+    service again)."""
+    return session.scalar(select(ApiKey.id).limit(1)) is not None
 
 
 def client_of_key(session: Session, key: str) -> str | None:

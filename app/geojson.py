@@ -1,12 +1,20 @@
-"""A mission's routes as an RFC 7946 FeatureCollection ([lon, lat], no ``crs``), built with shapely."""
+"""A mission's routes as an RFC 7946 FeatureCollection ([lon, lat], no ``crs``), built with shapely.
+
+A route that crosses the antimeridian is a MultiLineString cut there (RFC 7946, section 3.1.9): a
+leg is taken to cross it when its two ends are more than 180 degrees of longitude apart (the
+shorter way round is the one flown), and the cut point's latitude is interpolated linearly in
+longitude on that shorter way.
+"""
 
 from __future__ import annotations
 
-from shapely.geometry import LineString, Point, mapping
+import itertools
+
+from shapely.geometry import LineString, MultiLineString, Point, mapping
 
 from .schemas import MissionCreate
 
-__all__ = ["GEOJSON_MEDIA_TYPE", "routes_geojson"]
+__all__ = ["GEOJSON_MEDIA_TYPE", "routes_geojson", "split_at_antimeridian"]
 
 GEOJSON_MEDIA_TYPE = "application/geo+json"
 
@@ -22,7 +30,8 @@ def routes_geojson(request: MissionCreate, summary: dict) -> dict:
     features = []
     for uav, fig in zip(request.fleet, summary["uavs"], strict=True):
         start, end = uav.start or request.depot, uav.end or request.depot
-        line = LineString([_xy(start), *(_xy(targets[i]) for i in fig["targets"]), _xy(end)])
+        parts = split_at_antimeridian([_xy(start), *(_xy(targets[i]) for i in fig["targets"]), _xy(end)])
+        line = LineString(parts[0]) if len(parts) == 1 else MultiLineString(parts)
         flown_by.update(dict.fromkeys(fig["targets"], uav.id))
         properties = {k: fig[k] for k in ("uav_id", "distance_km", "load", "prize", "capacity", "range_km", "usage")}
         features.append(
@@ -45,9 +54,31 @@ def routes_geojson(request: MissionCreate, summary: dict) -> dict:
     return {"type": "FeatureCollection", "features": features}
 
 
+def split_at_antimeridian(points: list[tuple[float, float]]) -> list[list[tuple[float, float]]]:
+    """The polyline ``points`` ([lon, lat]) as parts that do not cross the antimeridian.
+
+    Each leg whose ends lie more than 180 degrees of longitude apart is cut at +/-180: the part
+    before it ends on the side of its start, the next part starts on the other side, both at the
+    interpolated latitude. A polyline that crosses nowhere is one part, unchanged.
+    """
+    parts = [[points[0]]]
+    for (lon0, lat0), (lon1, lat1) in itertools.pairwise(points):
+        if abs(lon1 - lon0) > 180:
+            side = 180.0 if lon0 > 0 else -180.0  # the start's side of the cut
+            lon1_unwrapped = lon1 + 2 * side  # lon1 seen from lon0's side: beyond +/-180
+            share = (side - lon0) / (lon1_unwrapped - lon0)
+            lat = lat0 + share * (lat1 - lat0)
+            parts[-1].append((side, lat))
+            parts.append([(-side, lat)])
+        parts[-1].append((lon1, lat1))
+    return parts
+
+
 def _plain(geometry: dict) -> dict:
     """shapely's mapping() with tuples turned into JSON arrays."""
     coords = geometry["coordinates"]
     if geometry["type"] == "Point":
         return {"type": "Point", "coordinates": list(coords)}
+    if geometry["type"] == "MultiLineString":
+        return {"type": "MultiLineString", "coordinates": [[list(c) for c in part] for part in coords]}
     return {"type": geometry["type"], "coordinates": [list(c) for c in coords]}

@@ -1,0 +1,247 @@
+"""The service's guards, through the real app on SQLite and PostgreSQL: client keys and their
+missions, request limits, load shedding, readiness probes, a worker loop that survives every
+exception, and errors that say one line."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import pytest
+from conftest_service import ADMIN_TOKEN, make_settings, wait_ready
+from fastapi.testclient import TestClient
+from test_service_api import zurich_small
+
+from app import worker as worker_module
+from app.geojson import routes_geojson, split_at_antimeridian
+from app.main import create_app
+from app.schemas import MissionCreate
+
+ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+
+
+def bearer(key: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {key}"}
+
+
+def wait_done(client, mission_id: str, headers: dict | None = None, timeout: float = 30.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while (found := client.get(f"/missions/{mission_id}", headers=headers or {}).json())["status"] not in (
+        "done",
+        "failed",
+    ):
+        assert time.monotonic() < deadline, found
+        time.sleep(0.05)
+    return found
+
+
+# -- clients and their missions ----------------------------------------------------------
+def test_clients_see_only_their_own_missions(fresh_database_url, tmp_path):
+    """With API_KEYS set, no key is a 401, a wrong key is a 401, each client lists and reads only its
+    own missions (another's is a 404), and an idempotency key is a client's own."""
+    settings = make_settings(fresh_database_url, tmp_path, api_keys="alpha:key-a,bravo:key-b")
+    with TestClient(create_app(settings)) as client:
+        wait_ready(client)
+        assert client.get("/readyz").json()["auth"] == "keys"
+        missing = client.post("/plan", json=zurich_small())
+        assert (missing.status_code, missing.json()) == (401, {"detail": "Not authenticated"})
+        assert client.get("/missions", headers=bearer("key-x")).status_code == 401
+        same_key = {"Idempotency-Key": "shared-key"}
+        a = client.post("/plan", json=zurich_small(), headers={**bearer("key-a"), **same_key})
+        b = client.post("/plan", json=zurich_small(), headers={**bearer("key-b"), **same_key})
+        assert (a.status_code, b.status_code) == (201, 201)
+        assert a.json()["id"] != b.json()["id"]
+        listed = client.get("/missions", headers=bearer("key-a")).json()
+        assert [m["id"] for m in listed["data"]] == [a.json()["id"]] and listed["count"] == 1
+        assert client.get(f"/missions/{b.json()['id']}", headers=bearer("key-a")).status_code == 404
+        assert client.get(f"/missions/{b.json()['id']}/routes.geojson", headers=bearer("key-a")).status_code == 404
+        assert client.get(f"/missions/{b.json()['id']}", headers=bearer("key-b")).status_code == 200
+        assert client.get(f"/missions/{a.json()['id']}").status_code == 401
+
+
+def test_admin_adds_and_revokes_client_keys(fresh_database_url, tmp_path):
+    """An open service becomes keyed once the admin adds a key; the key works until revoked, is
+    stored only as its sha256, a name cannot get two keys, and revoking the last key does not open
+    the service again."""
+    settings = make_settings(fresh_database_url, tmp_path)
+    with TestClient(create_app(settings)) as client:
+        wait_ready(client)
+        assert client.get("/readyz").json()["auth"] == "open"
+        assert client.get("/missions").status_code == 200
+        created = client.post("/admin/api-keys", json={"name": "charlie"}, headers=ADMIN)
+        assert created.status_code == 201
+        key = created.json()["key"]
+        assert client.post("/admin/api-keys", json={"name": "charlie"}, headers=ADMIN).status_code == 409
+        with client.app.state.sessions() as session:
+            from app.tables import ApiKey
+
+            stored = session.query(ApiKey).one()
+            assert stored.key_sha256 != key and len(stored.key_sha256) == 64
+        assert client.get("/missions").status_code == 401  # keyed now
+        assert client.get("/missions", headers=bearer(key)).status_code == 200
+        listed = client.get("/admin/api-keys", headers=ADMIN).json()
+        assert [(k["name"], k["source"], k["revoked_at"]) for k in listed["data"]] == [("charlie", "database", None)]
+        assert client.delete("/admin/api-keys/charlie", headers=ADMIN).status_code == 204
+        assert client.delete("/admin/api-keys/charlie", headers=ADMIN).status_code == 404
+        assert client.get("/missions", headers=bearer(key)).status_code == 401
+        assert client.get("/missions").status_code == 401
+        assert client.get("/readyz").json()["auth"] == "keys"
+
+
+def test_admin_token_is_compared_as_bytes(fresh_database_url, tmp_path):
+    """A non-ASCII admin token is a 403 like any wrong token, not a 500."""
+    with TestClient(create_app(make_settings(fresh_database_url, tmp_path, embedded_worker=False))) as client:
+        response = client.get("/admin/api-keys", headers={"Authorization": "Bearer p\u00e4ss".encode("latin-1")})
+        assert (response.status_code, response.json()) == (403, {"detail": "Invalid admin token"})
+
+
+# -- limits ------------------------------------------------------------------------------
+def test_body_over_the_cap_is_413_unread(fresh_database_url, tmp_path):
+    """A body over MAX_BODY_BYTES is a 413 saying so, whether its length is declared or streamed."""
+    settings = make_settings(fresh_database_url, tmp_path, embedded_worker=False, max_body_bytes=10_000)
+    with TestClient(create_app(settings)) as client:
+        big = json.dumps({**zurich_small(), "planner": "x" * 20_000})
+        declared = client.post("/plan", content=big, headers={"content-type": "application/json"})
+        assert (declared.status_code, declared.json()) == (413, {"detail": "Request body over 10000 bytes"})
+        chunks = (big[i : i + 1000].encode() for i in range(0, len(big), 1000))
+        streamed = client.post("/plan", content=chunks, headers={"content-type": "application/json"})
+        assert streamed.status_code == 413
+
+
+def test_error_messages_quote_only_a_short_prefix(client):
+    """A 422 quotes at most about 100 characters of the offending input."""
+    body = {**zurich_small(), "planner": 12345, "targets": "T" * 50_000}
+    response = client.post("/plan", json=body)
+    assert response.status_code == 422
+    assert len(response.text) < 2_000
+    assert any(e["loc"] == ["body", "targets"] for e in response.json()["detail"])
+
+
+@pytest.mark.parametrize(
+    ("path", "defect"),
+    [("/missions?skip=99999999999999999999", "skip over 2^63"), ("/missions?limit=0", "limit 0")],
+)
+def test_query_integers_are_bounded(client, path, defect):
+    """Out-of-range query integers are a 422, not a 500 ({defect})."""
+    assert client.get(path).status_code == 422
+
+
+def test_training_run_ids_are_bounded(fresh_database_url, tmp_path):
+    """A training-run id over 2^31 is a 422, not a 500."""
+    with TestClient(create_app(make_settings(fresh_database_url, tmp_path, embedded_worker=False))) as client:
+        assert client.get(f"/admin/training-runs/{2**64}", headers=ADMIN).status_code == 422
+
+
+def test_full_queue_is_503_with_retry_after(fresh_database_url, tmp_path):
+    """With MAX_QUEUE_DEPTH planning jobs queued (no worker), a new mission is a 503 with Retry-After
+    and nothing is stored; an idempotent retry of a stored one still answers."""
+    settings = make_settings(fresh_database_url, tmp_path, embedded_worker=False, max_queue_depth=2)
+    with TestClient(create_app(settings)) as client:
+        first = client.post("/plan?wait=false", json=zurich_small(), headers={"Idempotency-Key": "k1"})
+        client.post("/plan?wait=false", json=zurich_small())
+        shed = client.post("/plan?wait=false", json=zurich_small())
+        assert (shed.status_code, shed.headers["retry-after"]) == (503, "2")
+        assert shed.json() == {"detail": "Planning queue full; retry later"}
+        assert client.get("/missions").json()["count"] == 2
+        again = client.post("/plan?wait=false", json=zurich_small(), headers={"Idempotency-Key": "k1"})
+        assert (again.status_code, again.json()["id"]) == (202, first.json()["id"])
+
+
+# -- readiness and the worker ------------------------------------------------------------
+def test_readyz_needs_a_live_worker(fresh_database_url, tmp_path):
+    """Without a worker /livez is 200 and /readyz (and /healthz) a 503 with Retry-After; with the
+    embedded worker both are 200."""
+    with TestClient(create_app(make_settings(fresh_database_url, tmp_path, embedded_worker=False))) as client:
+        assert client.get("/livez").status_code == 200
+        for probe in ("/readyz", "/healthz"):
+            response = client.get(probe)
+            assert (response.status_code, response.headers["retry-after"]) == (503, "2")
+            assert response.json() == {"status": "unavailable", "database": "ok", "workers": 0, "auth": "open"}
+    with TestClient(create_app(make_settings(fresh_database_url, tmp_path))) as client:
+        wait_ready(client)
+        assert client.get("/readyz").json() == {"status": "ok", "database": "ok", "workers": 1, "auth": "open"}
+
+
+def test_worker_loop_survives_an_exception_in_claim(fresh_database_url, tmp_path, monkeypatch):
+    """An exception raised by the worker loop's own machinery (here: claiming) is logged and the loop
+    goes on: the mission is planned all the same."""
+    real_claim = worker_module.Worker.claim
+    raised = threading.Event()
+
+    def flaky_claim(self):
+        if not raised.is_set():
+            raised.set()
+            raise RuntimeError("injected: the pool is exhausted")
+        return real_claim(self)
+
+    monkeypatch.setattr(worker_module.Worker, "claim", flaky_claim)
+    with TestClient(create_app(make_settings(fresh_database_url, tmp_path))) as client:
+        wait_ready(client)
+        mission = client.post("/plan?wait=false", json=zurich_small()).json()
+        assert wait_done(client, mission["id"])["status"] == "done"
+        assert raised.is_set()
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
+def test_dead_worker_thread_is_restarted(fresh_database_url, tmp_path, monkeypatch):
+    """A worker thread that ends (here: SystemExit out of run_once) is restarted by its supervisor,
+    and the missions queued meanwhile are planned."""
+    real_run_once = worker_module.Worker.run_once
+    died = threading.Event()
+
+    def dying_run_once(self):
+        if not died.is_set():
+            died.set()
+            raise SystemExit("injected death")
+        return real_run_once(self)
+
+    monkeypatch.setattr(worker_module.Worker, "run_once", dying_run_once)
+    with TestClient(create_app(make_settings(fresh_database_url, tmp_path))) as client:
+        wait_ready(client)
+        mission = client.post("/plan?wait=false", json=zurich_small()).json()
+        assert wait_done(client, mission["id"])["status"] == "done"
+        assert died.is_set()
+
+
+def test_a_failed_mission_says_one_line(fresh_database_url, tmp_path, monkeypatch):
+    """A planner that raises ends the mission failed with the code planner_error and a one-line error
+    naming the exception, no traceback."""
+
+    def broken(*args, **kwargs):
+        raise ValueError("injected planner bug\nwith a second line")
+
+    monkeypatch.setattr(worker_module, "plan_mission", broken)
+    with TestClient(create_app(make_settings(fresh_database_url, tmp_path))) as client:
+        wait_ready(client)
+        mission = client.post("/plan", json=zurich_small()).json()
+        found = wait_done(client, mission["id"])
+        assert (found["status"], found["error_code"]) == ("failed", "planner_error")
+        assert found["error"] == "ValueError: injected planner bug"
+
+
+# -- GeoJSON -----------------------------------------------------------------------------
+def test_routes_across_the_antimeridian_are_split():
+    """A leg from 179 E to 179 W is cut at 180: two parts meeting at the interpolated latitude."""
+    assert split_at_antimeridian([(179.0, 0.0), (-179.0, 2.0)]) == [
+        [(179.0, 0.0), (180.0, 1.0)],
+        [(-180.0, 1.0), (-179.0, 2.0)],
+    ]
+    assert split_at_antimeridian([(1.0, 1.0), (2.0, 2.0)]) == [[(1.0, 1.0), (2.0, 2.0)]]
+    request = MissionCreate.model_validate(
+        {
+            "depot": {"lon": 179.5, "lat": -17.0},
+            "targets": [{"id": "T1", "lon": -179.5, "lat": -17.0}],
+            "fleet": [{"id": "U", "capacity": 1.0, "range_km": 500.0}],
+            "time_budget_s": 1,
+        }
+    )
+    uav = {"uav_id": "U", "targets": ["T1"], "distance_km": 212.0, "load": 0.0, "prize": 1.0, "capacity": 1.0,
+           "range_km": 500.0, "usage": 0.0}  # fmt: skip
+    line = routes_geojson(request, {"uavs": [uav]})["features"][0]["geometry"]
+    assert line["type"] == "MultiLineString"
+    assert line["coordinates"] == [
+        [[179.5, -17.0], [180.0, -17.0]],
+        [[-180.0, -17.0], [-179.5, -17.0], [-180.0, -17.0]],
+        [[180.0, -17.0], [179.5, -17.0]],
+    ]
