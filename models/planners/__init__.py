@@ -166,3 +166,13 @@ def _decompose() -> Planner:
 
 
 register("decompose", _decompose)
+
+
+def _auto() -> Planner:
+    """``auto``: ``pyvrp`` for small missions, ``decompose`` for large ones (thresholds in docs/benchmarks.md)."""
+    from .auto import AutoPlanner
+
+    return AutoPlanner()
+
+
+register("auto", _auto)

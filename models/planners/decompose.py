@@ -64,16 +64,17 @@ class DecomposePlanner:
         PyVRP iterated-local-search iterations per sub-problem solve (the work limit
         of one solve). Must be >= 1.
     rounds
-        Improvement rounds after the construction; 0 means until the time limit.
+        Rounds in all, the first being the construction (so 1 returns the
+        construction); 0 means until the time limit.
     workers
         Processes solving a round's sub-problems in parallel; 1 solves them in this
         process. Must be >= 1.
     """
 
     name: str = "decompose"
-    group_size: int = 4
-    max_targets: int = 300
-    iterations: int = 1000
+    group_size: int = 6
+    max_targets: int = 400
+    iterations: int = 300
     rounds: int = 0
     workers: int = 1
 
@@ -95,7 +96,7 @@ class DecomposePlanner:
         pool = _pool(self.workers)
         try:
             round_ = 0
-            while time.perf_counter() < stop_at - _MIN_SOLVE_S and (self.rounds == 0 or round_ <= self.rounds):
+            while time.perf_counter() < stop_at - _MIN_SOLVE_S and (self.rounds == 0 or round_ < self.rounds):
                 # 1. Group neighbouring UAVs (round 0: sweep sectors; then route barycentres).
                 rng = np.random.default_rng([seed, round_])
                 groups = group_uavs(anchors, self.group_size, rng)

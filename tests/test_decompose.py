@@ -1,0 +1,163 @@
+"""Spec tests of the decomposition planner (``decompose``) and of ``auto``."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from models.generate import GeneratorConfig, generate
+from models.planners import get_planner
+from models.planners.auto import AutoPlanner
+from models.planners.decompose import DecomposePlanner
+from models.planners.pyvrp_planner import PyVRPPlanner
+from models.planners.subproblems import PlanState, group_uavs, sub_problems, sweep_anchors
+from models.problem import Instance, Plan, evaluate, violations
+
+#: A small work limit: the clock never binds, so plans are repeatable.
+QUICK = DecomposePlanner(group_size=3, max_targets=60, iterations=40)
+
+
+def mission(n: int, k: int, index: int) -> Instance:
+    """A generated mission (paper Section 5.1) with its depot at a random point, as in the large benchmark."""
+    rng = np.random.default_rng([77, n, k, index])
+    instance = generate(GeneratorConfig(num_targets=n, num_uavs=k), rng, name=f"n{n}-k{k}-{index}")
+    return instance.replace(depot=rng.uniform(0, 1, size=2), start=None, end=None)
+
+
+def line3_plans() -> list[Plan]:
+    """Plans of the conftest ``line3`` mission, feasible or not, to score both ways."""
+    return [Plan(((0,), (1,))), Plan(((0, 1), ())), Plan(((), (2,))), Plan(((), ()))]
+
+
+def test_plan_state_objective_equals_evaluate(line3):
+    """PlanState scores a plan exactly as models.problem.evaluate does (Eq. (1)), without the matrix."""
+    for plan in line3_plans():
+        assert PlanState(line3, plan).objective() == evaluate(line3, plan).objective
+    big = mission(300, 8, 0)
+    plan = PyVRPPlanner(max_iterations=50).solve(big, 10, 0)
+    assert PlanState(big, plan).objective() == pytest.approx(evaluate(big, plan).objective, abs=1e-9)
+
+
+def test_offer_accepts_only_feasible_routes_that_do_not_lower_j(line3):
+    """UAV 1 (range 2.5) cannot fly T1 and back via T0 (4 > 2.5); a target twice is refused; a gain is kept."""
+    state = PlanState(line3, Plan(((0,), ())))
+    assert not state.offer([1], [(0, 1)])  # range 2.5 < 1 + 1 + 2
+    assert not state.offer([1], [(0,)])  # T0 is UAV 0's
+    # UAV 1 -> T1 alone: length 4 > 2.5, refused; UAV 0 -> T0, T1: length 4 <= 4, load 1 <= 1, J rises.
+    assert not state.offer([1], [(1,)])
+    before = state.objective()
+    assert state.offer([0], [(0, 1)])
+    assert state.objective() > before
+    assert state.plan().routes == ((0, 1), ())
+    assert not state.offer([0], [(0,)])  # 5 - 0.04 - ... -> 2 - 0.02 - ...: J would drop
+
+
+def test_groups_and_sub_problems_share_no_uav_and_no_target():
+    """One round's sub-problems are disjoint, cover every UAV and hold at most max_targets targets."""
+    instance = mission(400, 10, 1)
+    state = PlanState(instance, PyVRPPlanner(max_iterations=30).solve(instance, 10, 0))
+    anchors = state.anchors(sweep_anchors(instance))
+    groups = group_uavs(anchors, 3, np.random.default_rng(0))
+    assert sorted(np.concatenate(groups).tolist()) == list(range(10))
+    problems = sub_problems(state, anchors, groups, max_targets=80)
+    targets = np.concatenate([p.targets for p in problems])
+    assert len(targets) == len(set(targets.tolist()))
+    for problem in problems:
+        routed = sum(len(state.routes[k]) for k in problem.uavs)
+        assert len(problem.targets) <= max(80, routed)
+        # The warm start is the group's current routes, in sub-instance indices.
+        back = [tuple(problem.targets[list(r)]) for r in problem.initial.routes]
+        assert back == [state.routes[k] for k in problem.uavs]
+
+
+@pytest.mark.parametrize("index", range(10))
+def test_improvement_never_returns_a_worse_or_infeasible_plan_than_its_construction(index):
+    """Rounds after the construction (rounds=1) never lower J and never break a constraint."""
+    instance = mission(40 + 15 * index, 3 + index, index)
+    built = replace(QUICK, rounds=1).solve(instance, 30, index)
+    improved = replace(QUICK, rounds=4).solve(instance, 30, index)
+    assert violations(instance, built) == [] and violations(instance, improved) == []
+    assert evaluate(instance, improved).objective >= evaluate(instance, built).objective
+
+
+def test_improvement_rounds_raise_j_on_a_larger_mission():
+    """On 300 targets and 12 UAVs the improvement rounds find a strictly better plan than the construction."""
+    instance = mission(300, 12, 0)
+    built = DecomposePlanner(iterations=30, group_size=3, rounds=1).solve(instance, 30, 0)
+    improved = DecomposePlanner(iterations=30, group_size=3, rounds=5).solve(instance, 30, 0)
+    assert evaluate(instance, improved).objective > evaluate(instance, built).objective + 0.5
+
+
+def test_parallel_and_serial_runs_give_the_same_plan_under_a_work_limit():
+    """workers=2 and workers=1 return the same routes for a seed when rounds binds; another seed differs."""
+    instance = mission(240, 9, 2)
+    serial = DecomposePlanner(group_size=3, iterations=40, rounds=3, workers=1)
+    parallel = DecomposePlanner(group_size=3, iterations=40, rounds=3, workers=2)
+    plan = serial.solve(instance, 60, 5)
+    assert parallel.solve(instance, 60, 5).routes == plan.routes
+    assert serial.solve(instance, 60, 5).routes == plan.routes
+    assert serial.solve(instance, 60, 6).routes != plan.routes
+
+
+def test_time_limit_is_kept_and_the_dense_matrix_never_built():
+    """Until the clock: on time (within 0.3 s), feasible, and Instance.dist is never computed."""
+    instance = mission(1500, 15, 3)
+    start = time.perf_counter()
+    plan = get_planner("decompose:workers=2").solve(instance, 3.0, 0)
+    assert time.perf_counter() - start < 3.3
+    assert "dist" not in instance.__dict__  # cached_property: set only once read
+    assert sum(map(len, plan.routes)) > 100
+    assert PlanState(instance, plan).objective() > 0
+
+
+def test_empty_mission_gives_the_empty_plan():
+    """No targets: every UAV stays on the ground."""
+    instance = mission(0, 3, 0)
+    assert DecomposePlanner().solve(instance, 1, 0).routes == ((), (), ())
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"group_size": 0}, "group_size must be >= 1"),
+        ({"max_targets": 0}, "max_targets must be >= 1"),
+        ({"iterations": 0}, "iterations must be >= 1"),
+        ({"workers": 0}, "workers must be >= 1"),
+        ({"rounds": -1}, "rounds must be >= 0"),
+    ],
+)
+def test_bad_options_are_named(options, message):
+    """Each bad option raises ValueError naming the field."""
+    with pytest.raises(ValueError, match=message):
+        DecomposePlanner(**options)
+
+
+def test_registry_options_set_the_fields():
+    """decompose:key=value and auto:key=value set the dataclass fields."""
+    planner = get_planner("decompose:workers=2:rounds=3")
+    assert (planner.workers, planner.rounds, planner.name) == (2, 3, "decompose:workers=2:rounds=3")
+    assert get_planner("auto:large_targets=50").large_targets == 50
+
+
+def test_auto_switches_to_decompose_at_its_threshold():
+    """auto takes pyvrp below large_targets targets and decompose from there on (default 1000)."""
+    auto = get_planner("auto")
+    assert auto.large_targets == 1000
+    assert isinstance(auto.choose(mission(999, 20, 0)), PyVRPPlanner)
+    assert isinstance(auto.choose(mission(1000, 20, 0)), DecomposePlanner)
+    assert AutoPlanner(workers=2).choose(mission(1000, 20, 0)).workers == 2
+
+
+def test_auto_plan_is_the_chosen_planners_plan():
+    """Below the threshold auto returns pyvrp's plan for the seed (same work limit), labelled auto."""
+    instance = mission(30, 3, 4)
+    small = AutoPlanner(large_targets=31)
+    plan = small.solve(instance, 0.5, 3)
+    assert plan.planner == "auto"
+    assert isinstance(small.choose(instance), PyVRPPlanner)
+    assert violations(instance, plan) == []
+    large = AutoPlanner(large_targets=30)
+    assert isinstance(large.choose(instance), DecomposePlanner)
