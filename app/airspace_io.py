@@ -22,13 +22,14 @@ altitude and at every time, which is the safe side for a 2-D planner.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from itertools import pairwise
 
 import numpy as np
 import shapely
-from shapely.geometry import Polygon, mapping, shape
+from shapely.geometry import Polygon, shape
 from shapely.geometry.base import BaseGeometry
 
 from models.airspace import Airspace
@@ -153,7 +154,7 @@ def zones_from_ed269(
         merged = shapely.union_all(polygons)
         identifier = zone.get("identifier") or f"zone-{n + 1}"
         properties = {"id": identifier, "name": zone.get("name"), "restriction": restriction, "source": "ED-269"}
-        features.append({"type": "Feature", "id": identifier, "geometry": mapping(merged), "properties": properties})
+        features.append({"type": "Feature", "id": identifier, "geometry": _geojson(merged), "properties": properties})
     return features
 
 
@@ -208,9 +209,14 @@ def flown_lonlat(airspace: Airspace, frame: Frame, stops: np.ndarray) -> np.ndar
 def zone_features(zones: Sequence[Zone]) -> list[dict]:
     """The zones as GeoJSON Features for a mission's FeatureCollection (``properties.zone_id``)."""
     return [
-        {"type": "Feature", "geometry": mapping(zone.geometry), "properties": {"zone_id": zone.id, "no_fly": True}}
+        {"type": "Feature", "geometry": _geojson(zone.geometry), "properties": {"zone_id": zone.id, "no_fly": True}}
         for zone in zones
     ]
+
+
+def _geojson(geometry: BaseGeometry) -> dict:
+    """A geometry as a plain GeoJSON dict (lists, not tuples: equal to its JSON round trip)."""
+    return json.loads(shapely.to_geojson(geometry))
 
 
 # -- ground checks ---------------------------------------------------------------------------
