@@ -40,7 +40,7 @@ __all__ = ["EPS", "Airspace", "close_unreachable"]
 #: "meets the interior" test, so that paths may run along an obstacle's boundary.
 EPS = 1e-9
 #: Rows of query points per chunk in the min-plus products (bounds memory to ~chunk * P * V floats).
-_CHUNK = 32
+_CHUNK = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,9 +134,17 @@ class Airspace:
         ok = np.ones(len(a), dtype=bool)
         if len(a) == 0 or len(self._shrunk) == 0:
             return ok
-        lines = shapely.linestrings(np.stack([a, b], axis=1))  # [S] segments
-        for obstacle in self._shrunk:  # prepared polygon vs. all segments: ~2.5 us per segment
-            ok &= ~shapely.intersects(obstacle, lines)
+        lo, hi = np.minimum(a, b), np.maximum(a, b)  # [S, 2] segment bounding boxes
+        boxes = np.array([o.bounds for o in self._shrunk])  # [O, 4] obstacle bounding boxes
+        near = (lo[:, None, 0] <= boxes[:, 2]) & (hi[:, None, 0] >= boxes[:, 0])
+        near &= (lo[:, None, 1] <= boxes[:, 3]) & (hi[:, None, 1] >= boxes[:, 1])  # [S, O]
+        # Only segments whose box meets an obstacle's become shapely lines; each meets GEOS
+        # (a prepared polygon) once per such obstacle, until one blocks it.
+        cand = np.flatnonzero(near.any(1))
+        lines = shapely.linestrings(np.stack([a[cand], b[cand]], axis=1))  # [C] segments
+        for o, obstacle in enumerate(self._shrunk):
+            sub = np.flatnonzero(near[cand, o] & ok[cand])
+            ok[cand[sub[shapely.intersects(obstacle, lines[sub])]]] = False
         return ok
 
     def _sight(self, points: np.ndarray) -> np.ndarray:
