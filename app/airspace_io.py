@@ -32,7 +32,8 @@ import shapely
 from shapely.geometry import Polygon, shape
 from shapely.geometry.base import BaseGeometry
 
-from models.airspace import Airspace
+from models.airspace import Airspace, close_unreachable
+from models.problem import Instance
 
 from .geo import GEOD, Frame, geodesic_m
 
@@ -40,10 +41,13 @@ __all__ = [
     "NO_FLY_RESTRICTIONS",
     "Zone",
     "airspace_in_frame",
+    "check_bases",
     "fit_flown_ranges",
     "flown_lonlat",
+    "obstacle_dist_matrix",
     "to_lonlat",
     "zone_features",
+    "zone_ids_of",
     "zones_from_ed269",
     "zones_from_geojson",
 ]
@@ -217,6 +221,34 @@ def zone_features(zones: Sequence[Zone]) -> list[dict]:
 def _geojson(geometry: BaseGeometry) -> dict:
     """A geometry as a plain GeoJSON dict (lists, not tuples: equal to its JSON round trip)."""
     return json.loads(shapely.to_geojson(geometry))
+
+
+# -- what the service asks of the zones --------------------------------------------------------
+def zone_ids_of(airspace: Airspace, frame: Frame, zones: Sequence[Zone], lonlat: np.ndarray) -> list[str | None]:
+    """Per point ([lon, lat], (P, 2)): the id of the zone it lies in (within the margin counts), or None.
+
+    Targets with an id become unserved with reason ``in_no_fly_zone``; see :func:`check_bases`.
+    """
+    found = airspace.zone_of(frame.to_planar(lonlat))
+    return [zones[z].id if z >= 0 else None for z in found]
+
+
+def check_bases(airspace: Airspace, frame: Frame, zones: Sequence[Zone], bases: dict[str, np.ndarray]) -> None:
+    """Raise ValueError naming the first base (by label, e.g. ``"UAV-1 start"``) that lies in a zone."""
+    labels = list(bases)
+    if not labels:
+        return
+    for label, zone_id in zip(labels, zone_ids_of(airspace, frame, zones, np.array(list(bases.values()))), strict=True):
+        if zone_id is not None:
+            raise ValueError(f"base {label} lies in no-fly zone {zone_id!r} (margin included).")
+
+
+def obstacle_dist_matrix(airspace: Airspace, instance: Instance) -> np.ndarray:
+    """``Instance.dist_matrix`` for ``instance`` (planning units): the obstacle-avoiding distances
+    over ``instance.points``, with unreachable pairs set above twice the longest range plus one,
+    so no feasible route uses them."""
+    ceiling = 2.0 * float(instance.range.max()) + 1.0
+    return close_unreachable(airspace.distance_matrix(instance.points), ceiling)
 
 
 # -- ground checks ---------------------------------------------------------------------------

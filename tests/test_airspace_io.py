@@ -14,15 +14,17 @@ from shapely.geometry import LineString, box
 from app.airspace_io import (
     NO_FLY_RESTRICTIONS,
     airspace_in_frame,
+    check_bases,
     fit_flown_ranges,
     flown_lonlat,
+    obstacle_dist_matrix,
     to_lonlat,
     zone_features,
+    zone_ids_of,
     zones_from_ed269,
     zones_from_geojson,
 )
 from app.geo import GEOD, geodesic_m, make_frame, route_lonlat
-from models.airspace import close_unreachable
 from models.planners import get_planner
 from models.problem import Instance, violations
 
@@ -120,8 +122,7 @@ def square_mission(range_m: float = 6000.0, margin_m: float = 50.0):
     xy = frame.to_planar(TARGETS[outside])
     plain = Instance(frame.to_planar(DEPOT)[0], xy, np.ones(len(xy)), np.ones(len(xy)), [5.0, 5.0], [range_m] * 2)
     plain = plain.replace(range=np.full(2, range_m / frame.unit_m / 1.001), alpha=0.01 * frame.unit_m / 1000)
-    dist = close_unreachable(air.distance_matrix(plain.points), 10 * float(plain.range.max()))
-    return plain.replace(dist_matrix=dist), air, frame, zones, outside
+    return plain.replace(dist_matrix=obstacle_dist_matrix(air, plain)), air, frame, zones, outside
 
 
 def test_target_inside_the_zone_is_found():
@@ -129,6 +130,15 @@ def test_target_inside_the_zone_is_found():
     _, air, frame, _, outside = square_mission()
     assert outside.tolist() == [True, True, True, False]
     assert air.zone_of(frame.to_planar(DEPOT)).tolist() == [-1]
+
+
+def test_zone_ids_and_bases_in_zones_are_named():
+    """Targets get the id of the zone they lie in; a base in a zone is refused by name."""
+    _, air, frame, zones, _ = square_mission()
+    assert zone_ids_of(air, frame, zones, TARGETS) == [None, None, None, "SQUARE"]
+    check_bases(air, frame, zones, {"UAV-1 start": DEPOT})  # outside: no error
+    with pytest.raises(ValueError, match="base UAV-2 end lies in no-fly zone 'SQUARE' \\(margin included\\)"):
+        check_bases(air, frame, zones, {"UAV-1 start": DEPOT, "UAV-2 end": TARGETS[3]})
 
 
 def test_frame_round_trip():
