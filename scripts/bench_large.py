@@ -87,7 +87,7 @@ def main() -> None:
     parser.add_argument("--planners", required=True, help="names, NAME@SECONDS for an own limit")
     parser.add_argument("--time-limit", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=PAPER_SEED)
-    parser.add_argument("--pairs", default="", help="A:B,C:D (Wilcoxon)")
+    parser.add_argument("--pairs", default="", help="A:B,C:D (Wilcoxon); B has no options")
     parser.add_argument("--out", required=True, help="path prefix of <out>.md and <out>_records.csv")
     args = parser.parse_args()
     records, memory = [], {}
@@ -105,7 +105,7 @@ def main() -> None:
                     flush=True,
                 )
                 write_csv(records, f"{args.out}_records.csv")
-    pairs = [tuple(p.split(":", 1)) for p in args.pairs.split(",") if p]
+    pairs = [tuple(p.rsplit(":", 1)) for p in args.pairs.split(",") if p]  # A may hold options
     markdown, _ = factorial_table(records, pairs)
     lines = [
         "| Set | Method | Peak RSS, planner process (MiB) | Peak RSS, largest worker (MiB) |",
