@@ -276,6 +276,36 @@ def _cmd_worker(args) -> None:
         proc.join()
 
 
+def _cmd_loadtest(args) -> None:
+    import asyncio
+    import json
+
+    from .loadtest import burst
+
+    if args.count < 1:
+        raise CliError("--count must be at least 1")
+    if not 0 <= args.wait_share <= 1:
+        raise CliError("--wait-share must be between 0 and 1")
+    headers = {"Authorization": f"Bearer {args.key}"} if args.key else None
+    report = asyncio.run(burst(args.url, args.count, budget_s=args.budget, wait_share=args.wait_share, headers=headers))
+    for line in report.lines():
+        print(line)
+    if args.json:
+        figures = {
+            "requests": report.requests,
+            "answers": {str(k): v for k, v in report.answers.items()},
+            "accepted": report.accepted,
+            "done": report.done,
+            "failed": report.failed,
+            "unfinished": report.unfinished,
+            "missions_per_s": report.missions_per_s,
+            "p50_s": report.percentile(50),
+            "p99_s": report.percentile(99),
+            "wall_s": report.wall_s,
+        }
+        Path(args.json).write_text(json.dumps(figures, indent=2) + "\n")
+
+
 # -- parser ----------------------------------------------------------------------
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="uavplan", description="Mission planner for heterogeneous UAV fleets.")
@@ -374,6 +404,18 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("worker", help="run planning workers against $DATABASE_URL (here or on other machines)")
     p.add_argument("--processes", type=int, default=1, help="worker processes (default 1)")
     p.set_defaults(func=_cmd_worker)
+
+    p = sub.add_parser(
+        "loadtest",
+        help="send a burst of concurrent POST /plan (20 targets, 3 UAVs) to a running service and report",
+    )
+    p.add_argument("--url", default="http://127.0.0.1:8000", help="the service (default http://127.0.0.1:8000)")
+    p.add_argument("--count", type=int, default=500, help="concurrent requests (default 500)")
+    p.add_argument("--budget", type=_positive_float, default=1.0, help="time_budget_s of each mission (default 1)")
+    p.add_argument("--wait-share", type=float, default=0.5, help="share of requests with wait=true (default 0.5)")
+    p.add_argument("--key", default="", help="client key (Authorization: Bearer), when the service has keys")
+    p.add_argument("--json", default="", help="also write the figures to this JSON file")
+    p.set_defaults(func=_cmd_loadtest)
     return parser
 
 
