@@ -143,11 +143,13 @@ def test_registry_options_set_the_fields():
 
 
 def test_auto_switches_to_decompose_at_its_threshold():
-    """auto takes pyvrp below large_targets targets and decompose from there on (default 1000)."""
+    """auto takes pyvrp below large_targets targets and decompose from there on (default 500)."""
     auto = get_planner("auto")
-    assert auto.large_targets == 1000
-    assert isinstance(auto.choose(mission(999, 20, 0)), PyVRPPlanner)
-    assert isinstance(auto.choose(mission(1000, 20, 0)), DecomposePlanner)
+    assert auto.large_targets == 500
+    assert isinstance(auto.choose(mission(300, 6, 0)), PyVRPPlanner)
+    assert isinstance(auto.choose(mission(499, 10, 0)), PyVRPPlanner)
+    assert isinstance(auto.choose(mission(500, 10, 0)), DecomposePlanner)
+    assert isinstance(auto.choose(mission(10000, 100, 0)), DecomposePlanner)
     assert AutoPlanner(workers=2).choose(mission(1000, 20, 0)).workers == 2
 
 

@@ -1,9 +1,12 @@
 """``auto``: the planner that measured best for a mission of this size.
 
-Measured on the development machine (2 cores; docs/benchmarks.md, "Large
-missions"): below ``large_targets`` targets PyVRP on the whole mission is the
-best planner we have; from there on it stalls, and the decomposition planner
-(:mod:`models.planners.decompose`) is ahead at equal wall time.
+Measured on the development machine (2 cores, 10 s per mission, 5 missions per
+size; docs/benchmarks.md, "Large missions"): at N = 300, K = 6 PyVRP on the whole
+mission and the decomposition planner (:mod:`models.planners.decompose`) are level
+(each ahead on some missions), at N = 500, K = 10 the decomposition is ahead on all
+five, and at N = 1000-10000 it is ahead at every size measured, since PyVRP stalls on
+large missions. Hence ``large_targets = 500``; below it ``auto`` *is* ``pyvrp``, so it
+is exactly at PyVRP's level on the small missions (N = 80-300).
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ class AutoPlanner:
     """
 
     name: str = "auto"
-    large_targets: int = 1000
+    large_targets: int = 500
     workers: int = 1
 
     def __post_init__(self) -> None:
