@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import re
 import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -20,10 +21,13 @@ from contextlib import asynccontextmanager
 from anyio.to_thread import current_default_thread_limiter
 from fastapi import FastAPI, Request, status
 from fastapi.encoders import jsonable_encoder
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import InterfaceError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeout
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from . import crud
 from .api.routes import admin, health, missions, models
@@ -87,8 +91,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(InterfaceError, _unavailable)
     app.add_exception_handler(PoolTimeout, _unavailable)
     app.add_exception_handler(crud.Overloaded, _overloaded)
+    app.add_exception_handler(StarletteHTTPException, _http_error)
     for module in (health, missions, models, admin):
         app.include_router(module.router)
+    app.openapi = lambda: _openapi(app)
     origins = [o.strip() for o in cfg.cors_origins.split(",") if o.strip()]
     if origins:
         from fastapi.middleware.cors import CORSMiddleware
@@ -101,6 +107,41 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         retry_after_s=cfg.retry_after_s,
     )
     return app
+
+
+def _openapi(app: FastAPI) -> dict:
+    """The OpenAPI schema with this service's configured limits and served planners in it."""
+    if app.openapi_schema is None:
+        from .planning import served_planners
+
+        cfg = app.state.settings
+        schema = get_openapi(title=app.title, version=app.version, summary=app.summary, routes=app.routes)
+        parts = schema["components"]["schemas"]
+        mission = parts["MissionCreate"]["properties"]
+        mission["targets"]["maxItems"] = cfg.max_targets
+        mission["fleet"]["maxItems"] = cfg.max_uavs
+        mission["time_budget_s"]["maximum"] = cfg.max_time_budget_s
+        for option in mission["planner"]["anyOf"]:
+            if option.get("type") == "string":
+                option["enum"] = served_planners()
+        parts["RetrainCreate"]["properties"]["steps"]["maximum"] = cfg.max_train_steps
+        app.openapi_schema = schema
+    return app.openapi_schema
+
+
+async def _http_error(request: Request, exc: StarletteHTTPException):
+    """Starlette's answers, with a 405's ``Allow`` listing every method of the path (not only the
+    first route's), as the OpenAPI schema documents them."""
+    if exc.status_code == status.HTTP_405_METHOD_NOT_ALLOWED:
+        allowed = sorted(
+            method.upper()
+            for template, methods in _openapi(request.app)["paths"].items()
+            if re.fullmatch(re.sub(r"\\{[^/]+?\\}", "[^/]+", re.escape(template)), request.url.path)
+            for method in methods
+        )
+        if allowed:
+            exc = StarletteHTTPException(exc.status_code, exc.detail, headers={"Allow": ", ".join(allowed)})
+    return await http_exception_handler(request, exc)
 
 
 def _retry_after(request: Request) -> dict[str, str]:

@@ -23,6 +23,7 @@ from ...schemas import (
 )
 from ...tables import TrainingRun
 from ..deps import AdminDep, SessionDep, SettingsDep, forget_key_cache
+from .missions import BODY_ERRORS
 
 router = APIRouter(
     prefix="/admin",
@@ -42,7 +43,7 @@ ClientName = Annotated[str, Path(min_length=1, max_length=64, description="The c
     "/retrain",
     status_code=status.HTTP_202_ACCEPTED,
     response_model=TrainingRunPublic,
-    responses={413: {"model": Message, "description": "Request body over MAX_BODY_BYTES"}},
+    responses=BODY_ERRORS,
 )
 def retrain(body: RetrainCreate, session: SessionDep, settings: SettingsDep, response: Response) -> TrainingRunPublic:
     """Queue a training run of the router or (``model: "c-act"``) of the allocator; a worker trains,
@@ -83,7 +84,7 @@ def read_training_run(run_id: RunId, session: SessionDep) -> TrainingRunPublic:
     response_model=ApiKeyCreated,
     responses={
         409: {"model": Message, "description": "The client has a key already"},
-        413: {"model": Message, "description": "Request body over MAX_BODY_BYTES"},
+        **BODY_ERRORS,
     },
 )
 def add_api_key(body: ApiKeyCreate, request: Request, session: SessionDep, settings: SettingsDep) -> ApiKeyCreated:

@@ -26,6 +26,12 @@ router = APIRouter(tags=["missions"])
 _NOT_FOUND = "Mission not found"
 MissionId = Annotated[str, Path(min_length=1, max_length=64, description="The mission's id.")]
 
+#: Answers of every route that takes a body, beside its own.
+BODY_ERRORS = {
+    400: {"model": Message, "description": "The body could not be read (not UTF-8 / not JSON)"},
+    413: {"model": Message, "description": "Request body over MAX_BODY_BYTES"},
+    422: {"description": "Invalid request: the field and the reason"},
+}
 #: Answers every client route may give beside its own.
 COMMON = {
     401: {"model": Message, "description": "Client keys are configured and none (or a wrong one) was sent"},
@@ -88,8 +94,7 @@ def _read(request: Request, mission_id: str, client: object):
         200: {"model": MissionPublic, "description": "Idempotent retry: the mission first created with this key"},
         202: {"model": MissionPublic, "description": "Accepted (?wait=false, or not finished within the wait)"},
         409: {"model": Message, "description": "Idempotency-Key reused with a different body"},
-        413: {"model": Message, "description": "Request body over MAX_BODY_BYTES"},
-        422: {"description": "Invalid request: the field and the reason"},
+        **BODY_ERRORS,
         **COMMON,
     },
 )
