@@ -26,6 +26,17 @@ from test_service_processes import _serve, _start, _stop
 from app.loadtest import burst, burst_mission
 
 OK = {200, 201, 202, 503}
+#: Requests per burst (the issue's measurement: BURST_COUNT=500) and seconds the database is away.
+COUNT = int(os.environ.get("BURST_COUNT", "200"))
+OUTAGE_S = float(os.environ.get("OUTAGE_S", "4"))
+#: A file the figures of each burst are appended to (docs/service.md quotes them), when set.
+REPORT = os.environ.get("BURST_REPORT", "")
+
+
+def record(title: str, report) -> None:
+    if REPORT:
+        with open(REPORT, "a") as handle:
+            handle.write(f"### {title}\n\n" + "".join(f"- {line}\n" for line in report.lines()) + "\n")
 
 
 def assert_clean(report, requests: int) -> None:
@@ -47,8 +58,9 @@ def test_burst_on_sqlite_with_the_embedded_worker(tmp_path):
     env = {"DATABASE_URL": f"sqlite:///{tmp_path / 'u.db'}", "WEIGHTS_DIR": str(tmp_path), "MAX_QUEUE_DEPTH": "100"}
     proc, url = _serve(env, tmp_path / "serve.log")
     try:
-        report = asyncio.run(burst(url, 200, budget_s=1.0, wait_share=0.5))
-        assert_clean(report, 200)
+        report = asyncio.run(burst(url, COUNT, budget_s=1.0, wait_share=0.5))
+        record(f"SQLite, embedded worker, {COUNT} concurrent", report)
+        assert_clean(report, COUNT)
         assert report.answers[503] > 0  # the queue cap (100) was reached and shed load
         still_plans(url)
         assert httpx.get(f"{url}/readyz").status_code == 200
@@ -66,8 +78,9 @@ def test_burst_on_postgresql_with_worker_processes(pg_url, tmp_path):
         while httpx.get(f"{url}/readyz").json()["workers"] < 2:
             assert workers.poll() is None and time.monotonic() < deadline, (tmp_path / "workers.log").read_text()
             time.sleep(0.2)
-        report = asyncio.run(burst(url, 200, budget_s=1.0, wait_share=0.5))
-        assert_clean(report, 200)
+        report = asyncio.run(burst(url, COUNT, budget_s=1.0, wait_share=0.5))
+        record(f"PostgreSQL, `uavplan worker --processes 2`, {COUNT} concurrent", report)
+        assert_clean(report, COUNT)
         still_plans(url)
     finally:
         _stop(workers)
@@ -133,7 +146,7 @@ def cluster():
 
 
 def test_database_outage_under_load_is_503_and_loses_nothing(cluster, tmp_path):
-    """PostgreSQL stopped for 5 s while 100 clients post missions: meanwhile only 503s with
+    """PostgreSQL stopped for OUTAGE_S (4) s while 100 clients post missions: meanwhile only 503s with
     Retry-After (and /readyz says the database is away); afterwards, with clients retrying under
     their keys, every mission is planned and the service recovered without a restart."""
     env = {"DATABASE_URL": cluster.url, "WEIGHTS_DIR": str(tmp_path), "LEASE_S": "2", "MAX_ATTEMPTS": "10"}
@@ -152,10 +165,11 @@ def test_database_outage_under_load_is_503_and_loses_nothing(cluster, tmp_path):
         assert "retry-after" in probe.headers
         during = httpx.get(f"{url}/missions", timeout=10)
         assert (during.status_code, "retry-after" in during.headers) == (503, True)
-        time.sleep(3.0)
+        time.sleep(max(0.0, OUTAGE_S - 1.0))
         cluster.start()
         load.join(timeout=240)
         assert not load.is_alive(), "the burst did not end"
+        record(f"PostgreSQL stopped for {OUTAGE_S:g} s under 100 concurrent clients", box["report"])
         assert_clean(box["report"], 100)
         deadline = time.monotonic() + 30
         while httpx.get(f"{url}/readyz").status_code != 200:

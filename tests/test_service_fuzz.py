@@ -23,6 +23,8 @@ from test_service_processes import _serve, _stop
 
 #: Examples per operation and phase (CI: a couple of minutes in all); FUZZ_EXAMPLES overrides.
 EXAMPLES = int(os.environ.get("FUZZ_EXAMPLES", "100"))
+#: A file schemathesis's summaries are appended to, when set (docs/service.md quotes them).
+REPORT = os.environ.get("FUZZ_REPORT", "")
 CLIENT_KEY = "fuzz-client-key"
 ADMIN = "fuzz-admin-token"
 
@@ -49,7 +51,11 @@ def _schemathesis(url: str, token: str, select: list[str], folder: Path) -> subp
         f"Authorization: Bearer {token}",
         *select,
     ]
-    return subprocess.run(command, capture_output=True, text=True, timeout=1200, cwd=folder)
+    done = subprocess.run(command, capture_output=True, text=True, timeout=3600, cwd=folder)
+    if REPORT:
+        with open(REPORT, "a") as handle:
+            handle.write(f"$ schemathesis {' '.join(command[2:])}\n{done.stdout[-2500:]}\n")
+    return done
 
 
 def _missions(url: str) -> list[dict]:
