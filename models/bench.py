@@ -33,6 +33,7 @@ __all__ = [
     "read_bks",
     "read_records",
     "run",
+    "score",
     "write_csv",
 ]
 
@@ -121,6 +122,11 @@ def _solve_one(
     start = time.perf_counter()
     plan = planner.solve(instance, time_limit, seed)
     wall_s = time.perf_counter() - start
+    return score(instance, plan, set_name, name, wall_s, time_limit)
+
+
+def score(instance: Instance, plan, set_name: str, planner: str, wall_s: float, time_limit: float) -> Record:
+    """The :class:`Record` of ``plan`` on ``instance`` (NaN terms if it cannot be scored at all)."""
     feasible = not violations(instance, plan)
     try:
         ev = evaluate(instance, plan)
@@ -131,7 +137,7 @@ def _solve_one(
     return Record(
         set_name=set_name,
         instance=instance.name,
-        planner=name,
+        planner=planner,
         objective=float(objective),
         prize=float(prize),
         distance=float(distance),

@@ -27,9 +27,9 @@ from multiprocessing import get_context
 
 import numpy as np
 
-from models.bench import Record, write_csv
+from models.bench import Record, score, write_csv
 from models.generate import PAPER_SEED, GeneratorConfig, generate_set
-from models.problem import Instance, evaluate, violations
+from models.problem import Instance
 from models.tables import factorial_table
 
 
@@ -61,22 +61,7 @@ def measure(name: str, instance: Instance, time_limit: float, seed: int) -> tupl
     with ProcessPoolExecutor(max_workers=1, mp_context=get_context("fork")) as pool:
         plan, wall_s, own, children = pool.submit(_run, name, instance, time_limit, seed).result()
     scored = instance.replace()
-    ev = evaluate(scored, plan)
-    record = Record(
-        set_name=f"n{instance.num_targets}-k{instance.num_uavs}",
-        instance=instance.name,
-        planner=name,
-        objective=ev.objective,
-        prize=ev.prize,
-        distance=ev.distance,
-        balance=ev.balance,
-        served=ev.served,
-        num_targets=instance.num_targets,
-        tcr=ev.tcr,
-        wall_s=wall_s,
-        feasible=not violations(scored, plan),
-        time_limit=time_limit,
-    )
+    record = score(scored, plan, f"n{instance.num_targets}-k{instance.num_uavs}", name, wall_s, time_limit)
     return record, own, children
 
 
