@@ -315,8 +315,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("instance", help="instance JSON (.json) or Chao TOP file (.txt)")
     p.add_argument(
         "--planner",
-        default="kmeans+ortools",
-        help="planner name (see `uavplan planners`); NAME:key=value:... sets its options",
+        default="auto",
+        help="planner name (see `uavplan planners`; default auto: pyvrp for small missions, decompose for "
+        "large ones); NAME:key=value:... sets its options",
     )
     p.add_argument("--time-limit", type=_positive_float, default=10.0, help="seconds (default 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")

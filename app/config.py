@@ -65,8 +65,8 @@ class Settings(BaseSettings):
         default="auto",
         description="Torch device of the learned planners (MCTS included) and of training; auto: CUDA when available.",
     )
-    max_targets: int = Field(default=1000, gt=0, description="Most targets one mission may have.")
-    max_uavs: int = Field(default=50, gt=0, description="Most UAVs one mission may have.")
+    max_targets: int = Field(default=10_000, gt=0, description="Most targets one mission may have.")
+    max_uavs: int = Field(default=200, gt=0, description="Most UAVs one mission may have.")
     max_time_budget_s: float = Field(default=120.0, ge=0.1, description="Largest time_budget_s accepted.")
     overhead_s: float = Field(
         default=1.0,

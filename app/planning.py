@@ -41,8 +41,9 @@ def served_planners() -> list[str]:
     return [name for name in planner_names() if name not in _NOT_SERVED]
 
 
-#: The best planner measured so far at every size of docs/benchmarks.md.
-DEFAULT_PLANNER = "pyvrp"
+#: The best planner measured so far at every size of docs/benchmarks.md: ``auto`` is ``pyvrp`` on
+#: small missions and the decomposition planner on large ones (models/planners/auto.py).
+DEFAULT_PLANNER = "auto"
 #: The classical planner a learned one falls back to when no router weights exist.
 _FALLBACK_ROUTER = "ortools"
 #: The planners with the learned allocator (and the learned router), and the learned-router

@@ -57,7 +57,7 @@ def test_plan_then_geojson_end_to_end(client):
     summary = mission["summary"]
     reasons = {u["target_id"]: u["reason"] for u in summary["unserved"]}
     assert reasons["HEAVY"] == "too_heavy" and reasons["FAR"] == "out_of_reach"
-    assert summary["planner"] == "pyvrp" and summary["model_version"] is None
+    assert summary["planner"] == "auto" and summary["model_version"] is None
 
     geo = client.get(f"/missions/{mission['id']}/routes.geojson")
     assert geo.status_code == 200

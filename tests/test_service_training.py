@@ -249,7 +249,7 @@ def test_a_mission_in_flight_keeps_its_version_and_the_next_uses_the_new_one(
         ("greedy+trans", "r", "a", "greedy+trans"),
         ("greedy+trans", None, None, "kmeans+ortools"),
         ("random+trans", None, "a", "random+ortools"),
-        (None, None, None, "pyvrp"),
+        (None, None, None, "auto"),
     ],
 )
 def test_learned_planners_fall_back_by_the_versions_at_hand(requested, router, allocator, runs):
