@@ -20,6 +20,7 @@ COPY --chown=uavplan weights ./weights
 
 USER uavplan
 EXPOSE 8000
+# Liveness: the process answers (/readyz also needs the database and a worker, other containers).
 HEALTHCHECK --interval=10s --timeout=3s --start-period=60s CMD python -c \
-    "import urllib.request,sys; sys.exit(urllib.request.urlopen('http://127.0.0.1:8000/healthz').status != 200)"
+    "import urllib.request,sys; sys.exit(urllib.request.urlopen('http://127.0.0.1:8000/livez').status != 200)"
 CMD ["uavplan", "serve", "--host", "0.0.0.0", "--port", "8000"]

@@ -1,5 +1,5 @@
 # PostgreSQL + the API (no embedded worker) + 2 worker processes.
-#   ADMIN_TOKEN=... docker compose up --build        then   curl localhost:8000/healthz
+#   ADMIN_TOKEN=... API_KEYS=name:key docker compose up --build        then   curl localhost:8000/readyz
 services:
   db:
     image: postgres:16
@@ -20,6 +20,7 @@ services:
     environment: &env
       DATABASE_URL: postgresql+psycopg://uavplan:uavplan@db:5432/uavplan
       ADMIN_TOKEN: ${ADMIN_TOKEN:-}
+      API_KEYS: ${API_KEYS:-}
       WEIGHTS_DIR: /app/weights
     volumes:
       - weights:/app/weights

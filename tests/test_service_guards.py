@@ -245,3 +245,18 @@ def test_routes_across_the_antimeridian_are_split():
         [[-180.0, -17.0], [-179.5, -17.0], [-180.0, -17.0]],
         [[180.0, -17.0], [179.5, -17.0]],
     ]
+
+
+def test_cors_is_off_by_default_and_follows_the_allow_list(fresh_database_url, tmp_path):
+    """No CORS headers without CORS_ORIGINS; with it, a listed origin is allowed and another is not."""
+    preflight = {"Origin": "https://dispatch.example", "Access-Control-Request-Method": "POST"}
+    with TestClient(create_app(make_settings(fresh_database_url, tmp_path, embedded_worker=False))) as client:
+        assert "access-control-allow-origin" not in client.options("/plan", headers=preflight).headers
+    settings = make_settings(
+        fresh_database_url, tmp_path, embedded_worker=False, cors_origins="https://dispatch.example"
+    )
+    with TestClient(create_app(settings)) as client:
+        allowed = client.options("/plan", headers=preflight)
+        assert allowed.headers["access-control-allow-origin"] == "https://dispatch.example"
+        other = client.options("/plan", headers={**preflight, "Origin": "https://evil.example"})
+        assert "access-control-allow-origin" not in other.headers
