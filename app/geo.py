@@ -91,18 +91,20 @@ def fit_ranges(
     """The routes with targets dropped until each route's geodesic length is within its range.
 
     A route that is too long loses, one at a time, the target whose removal shortens it most per
-    unit of prize, until it fits; the empty route (length 0) always fits, so this terminates.
+    unit of prize (the saving of target j is d(prev, j) + d(j, next) - d(prev, next), all legs of
+    a route measured in one vectorised call), until it fits; the empty route always fits, so this
+    terminates.
     """
     fitted = []
     for k, route in enumerate(routes):
         route = list(route)
-        while route and geodesic_m(route_lonlat(starts[k], targets, ends[k], route)) > range_m[k]:
-            base = geodesic_m(route_lonlat(starts[k], targets, ends[k], route))
-            gains = []
-            for j in range(len(route)):
-                trial = route[:j] + route[j + 1 :]
-                saved = base - (geodesic_m(route_lonlat(starts[k], targets, ends[k], trial)) if trial else 0.0)
-                gains.append(saved / (prize[route[j]] + 1e-9))
-            del route[int(np.argmax(gains))]
+        while route:
+            points = route_lonlat(starts[k], targets, ends[k], route)  # [m + 2, 2]
+            legs = np.asarray(GEOD.inv(points[:-1, 0], points[:-1, 1], points[1:, 0], points[1:, 1])[2])
+            if legs.sum() <= range_m[k]:
+                break
+            skips = np.asarray(GEOD.inv(points[:-2, 0], points[:-2, 1], points[2:, 0], points[2:, 1])[2])
+            saved = legs[:-1] + legs[1:] - skips  # [m]: what dropping each target saves
+            del route[int(np.argmax(saved / (prize[route] + 1e-9)))]
         fitted.append(tuple(route))
     return tuple(fitted)
