@@ -182,3 +182,18 @@ def test_samples_route_the_chosen_allocation_once_more_with_sampling(nets, monke
     assert calls[0]["samples"] == 16 and calls[0]["seed"] == 3 and 0 < calls[0]["deadline"].left() < 20.0
     with pytest.raises(ValueError, match="samples must be >= 0"):
         MCTSPlanner(samples=-1)
+
+
+def test_the_kmeans_allocation_is_a_floor_under_the_search(nets):
+    """kmeans_candidate (default): the plan scores at least the K-Means allocation of ``kmeans+trans``
+    routed as the search routes (POMO-8); here the untrained allocator's search alone falls below it."""
+    from models.planners.allocation import KMeansAllocator
+
+    _, router, _ = nets
+    mission = _mission(60, 4, seed=1)
+    labels = KMeansAllocator().allocate(mission, np.random.default_rng(0))  # kmeans+trans's labels for seed 0
+    floor = float(AllocationScorer(mission, router, pomo=True).score([labels])[0][0])
+    with_floor = _planner(nets, simulations=2).solve(mission, 20.0, 0)
+    alone = _planner(nets, simulations=2, kmeans_candidate=False).solve(mission, 20.0, 0)
+    assert evaluate(mission, with_floor).objective >= floor - 1e-9
+    assert evaluate(mission, alone).objective < floor

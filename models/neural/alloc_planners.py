@@ -11,7 +11,7 @@ Every route is rechecked by :func:`~models.planners.base.feasible_routes`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -144,6 +144,13 @@ class MCTSPlanner(_Learned):
         After a POMO-8-valued search (75 % of the limit), sample up to this many more routes per
         UAV of the chosen allocation until 95 % of the limit, keeping those that beat POMO-8
         (:func:`.router.route_subproblems`). 0 (default): none.
+    kmeans_candidate
+        Before the search, route the allocation of ``kmeans+trans`` (the same K-Means labels for
+        the seed) with the search's router, and keep it if it scores higher than the search's
+        allocation (default). From about 1,000 targets the search affords only one batch of
+        simulations (8 at N = 3000 in 30 s: every leaf is a rollout over all targets and a
+        routing of every UAV), so the plan is in effect ``greedy+trans``, and the allocator
+        (trained on at most 100 targets) falls below K-Means on some large missions.
 
     Notes
     -----
@@ -165,6 +172,7 @@ class MCTSPlanner(_Learned):
     leaf_batch: int = 8
     value_pomo: bool = True
     samples: int = 0
+    kmeans_candidate: bool = True
 
     def __post_init__(self) -> None:
         self._config()  # validates
@@ -189,7 +197,16 @@ class MCTSPlanner(_Learned):
         share = _SEARCH_SHARE if final_pomo else _SEARCH_SHARE_SAMPLED if sampled else _SEARCH_SHARE_ALONE
         search_deadline = Deadline(max(time_limit * share - deadline.elapsed(), 1e-3))
         scorer = AllocationScorer(instance, router, pomo=self.pomo and self.value_pomo)
+        fallback = (-np.inf, None)  # J and labels of the K-Means allocation, scored as the search scores
+        if self.kmeans_candidate:
+            from ..planners.allocation import KMeansAllocator
+
+            with torch.inference_mode():
+                labels = KMeansAllocator().allocate(instance, np.random.default_rng(seed))  # as kmeans+trans
+                fallback = (float(scorer.score([labels])[0][0]), labels)
         result = search_allocation(instance, allocator, scorer, config, search_deadline, np.random.default_rng(seed))
+        if fallback[0] > result.value:
+            result = replace(result, labels=fallback[1], value=fallback[0])
         uavs = len(np.unique(result.labels[result.labels >= 0]))
         per_route = scorer.seconds / max(scorer.routed, 1)  # one leaf sub-problem, as the search routed it
         if sampled and deadline.left() > (1 - _SAMPLING_END) * time_limit:
