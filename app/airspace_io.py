@@ -42,6 +42,8 @@ __all__ = [
     "Zone",
     "airspace_in_frame",
     "check_bases",
+    "check_ed269",
+    "check_zone_items",
     "fit_flown_ranges",
     "flown_lonlat",
     "obstacle_dist_matrix",
@@ -108,6 +110,41 @@ def _zone(obj: dict, where: str, default_id: str) -> Zone:
     if geometry.is_empty or not geometry.is_valid:
         raise ValueError(f"{where}: not a valid polygon ({shapely.is_valid_reason(geometry)}).")
     return Zone(str(zone_id) if zone_id is not None else default_id, geometry)
+
+
+def _readable(read: Callable[[], list], what: str) -> list:
+    """``read()``, with any error a malformed document can cause turned into a ValueError."""
+    try:
+        return read()
+    except ValueError:
+        raise
+    except (TypeError, KeyError, IndexError, AttributeError) as exc:
+        raise ValueError(f"{what}: malformed ({type(exc).__name__}: {str(exc)[:80]}).") from None
+
+
+def _vertices(zones: Sequence[Zone]) -> int:
+    return sum(int(shapely.get_num_coordinates(zone.geometry)) for zone in zones)
+
+
+def check_zone_items(items: list, max_vertices: int) -> list[Zone]:
+    """The zones of a mission's ``no_fly_zones``; raises ValueError when one is malformed or they
+    have more than ``max_vertices`` vertices in all."""
+    zones = _readable(lambda: zones_from_geojson(items), "no_fly_zones")
+    if _vertices(zones) > max_vertices:
+        raise ValueError(f"no_fly_zones: at most {max_vertices} vertices in all are allowed.")
+    return zones
+
+
+def check_ed269(document: dict | list, max_zones: int, max_vertices: int) -> list[Zone]:
+    """The no-fly zones of a mission's ``no_fly_zones_ed269``; raises ValueError when the document is
+    malformed or has more than ``max_zones`` zones or ``max_vertices`` vertices."""
+    count = len(document.get("features") or []) if isinstance(document, dict) else len(document)
+    if count > max_zones:
+        raise ValueError(f"no_fly_zones_ed269: at most {max_zones} zones are allowed.")
+    zones = _readable(lambda: zones_from_geojson(zones_from_ed269(document)), "no_fly_zones_ed269")
+    if _vertices(zones) > max_vertices:
+        raise ValueError(f"no_fly_zones_ed269: at most {max_vertices} vertices in all are allowed.")
+    return zones
 
 
 # -- ED-269 in -------------------------------------------------------------------------------

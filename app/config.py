@@ -92,6 +92,28 @@ class Settings(BaseSettings):
         "sets the steps (split between Phases II and III in the config's ratio) and the batch size, the router "
         "starts from the active router version; its fixed validation missions decide activation.",
     )
+    webhook_allowed_hosts: str = Field(
+        default="",
+        description="Hosts a mission's callback_url may name, comma-separated (*.example.org: its subdomains); "
+        "empty: webhooks off, a callback_url is a 422.",
+    )
+    webhook_secret: str = Field(
+        default="", description="HMAC-SHA256 key of the webhook signatures; required when webhooks are on."
+    )
+    webhook_attempts: int = Field(default=5, gt=0, le=20, description="Tries of one webhook delivery.")
+    webhook_backoff_s: float = Field(
+        default=1.0, ge=0, description="Seconds before the second try; each further wait doubles."
+    )
+    map_tile_url: str = Field(
+        default="", description="Basemap tile URL template of the map page ({z}/{x}/{y}); empty: no basemap."
+    )
+    map_tile_attribution: str = Field(default="", description="Attribution shown for the basemap tiles.")
+    share_secret: str = Field(
+        default="",
+        description="HMAC key of the map share tokens; empty: a random one per process, so links die with it "
+        "(and work only on the process that made them).",
+    )
+    share_ttl_s: int = Field(default=86400, gt=0, le=30 * 86400, description="Lifetime of a map share link, s.")
 
     @model_validator(mode="after")
     def _pool_fits_threads(self) -> Settings:
@@ -101,7 +123,13 @@ class Settings(BaseSettings):
                 f"REQUEST_THREADS ({self.request_threads}) + {_RESERVED_CONNECTIONS} must not exceed "
                 f"DB_POOL_SIZE + DB_MAX_OVERFLOW ({connections})."
             )
+        if self.webhook_hosts() and not self.webhook_secret:
+            raise ValueError("WEBHOOK_SECRET must be set when WEBHOOK_ALLOWED_HOSTS is.")
         return self
+
+    def webhook_hosts(self) -> list[str]:
+        """``WEBHOOK_ALLOWED_HOSTS`` as a list (empty: webhooks off)."""
+        return [host.strip() for host in self.webhook_allowed_hosts.split(",") if host.strip()]
 
     def client_keys(self) -> dict[str, str]:
         """``API_KEYS`` as {name: key}; raises ValueError on a malformed entry."""

@@ -51,6 +51,7 @@ __all__ = [
     "queued_plans",
     "register_shipped_weights",
     "revoke_api_key",
+    "set_callback",
     "submit_mission",
     "validation_set_key",
 ]
@@ -83,13 +84,15 @@ def submit_mission(
     key: str | None,
     owner: str | None = None,
     max_queue_depth: int | None = None,
+    parent_id: str | None = None,
 ) -> tuple[Mission, bool]:
     """Store a mission of client ``owner`` and its planning job; with a known ``key`` (of the same
     client), the earlier mission instead.
 
     Returns ``(mission, created)``. Raises :class:`IdempotencyConflict` when ``key`` names a
     mission with a different request, and :class:`Overloaded` (storing nothing) when
-    ``max_queue_depth`` planning jobs or more are queued already.
+    ``max_queue_depth`` planning jobs or more are queued already. ``parent_id``: the mission a
+    replan starts from.
     """
     digest = _hash(request)
     key = _scoped_key(key, owner)
@@ -100,7 +103,14 @@ def submit_mission(
     if max_queue_depth is not None and queued_plans(session) >= max_queue_depth:
         session.rollback()
         raise Overloaded
-    mission = Mission(request=request.model_dump(mode="json"), request_hash=digest, idempotency_key=key, owner=owner)
+    mission = Mission(
+        request=request.model_dump(mode="json"),
+        request_hash=digest,
+        idempotency_key=key,
+        owner=owner,
+        parent_id=parent_id,
+        callback={"state": "pending", "attempts": 0} if request.callback_url else None,
+    )
     session.add(mission)
     try:
         session.flush()
@@ -139,6 +149,12 @@ def get_mission(session: Session, mission_id: str, owner=ANYONE) -> tuple[Missio
     if mission is None or (owner is not ANYONE and mission.owner != owner):
         return None
     return mission, session.get(PlanResult, mission_id)
+
+
+def set_callback(session: Session, mission_id: str, state: dict) -> None:
+    """Record the state of mission ``mission_id``'s webhook delivery."""
+    session.execute(update(Mission).where(Mission.id == mission_id).values(callback=state))
+    session.commit()
 
 
 def finished_missions(session: Session, mission_ids: list[str]) -> list[str]:

@@ -4,6 +4,9 @@ A route that crosses the antimeridian is a MultiLineString cut there (RFC 7946, 
 leg is taken to cross it when its two ends are more than 180 degrees of longitude apart (the
 shorter way round is the one flown), and the cut point's latitude is interpolated linearly in
 longitude on that shorter way.
+
+With no-fly zones a route's line follows the detours flown around them (the summary's ``path``),
+and each zone is a (Multi)Polygon feature with ``zone_id`` and ``no_fly: true``.
 """
 
 from __future__ import annotations
@@ -24,13 +27,18 @@ def _xy(p) -> tuple[float, float]:
 
 
 def routes_geojson(request: MissionCreate, summary: dict) -> dict:
-    """One LineString per UAV (start base -> its targets -> end base) and one Point per target."""
+    """One LineString per UAV (start base -> its targets -> end base, around the zones), one Point per
+    target, then one feature per no-fly zone."""
+    from .airspace_io import zone_features
+    from .no_fly import mission_zones
+
     targets = {t.id: t for t in request.targets}
     flown_by: dict[str, str] = {}
     features = []
     for uav, fig in zip(request.fleet, summary["uavs"], strict=True):
         start, end = uav.start or request.depot, uav.end or request.depot
-        parts = split_at_antimeridian([_xy(start), *(_xy(targets[i]) for i in fig["targets"]), _xy(end)])
+        flown = fig.get("path") or [_xy(start), *(_xy(targets[i]) for i in fig["targets"]), _xy(end)]
+        parts = split_at_antimeridian([tuple(p) for p in flown])
         line = LineString(parts[0]) if len(parts) == 1 else MultiLineString(parts)
         flown_by.update(dict.fromkeys(fig["targets"], uav.id))
         properties = {k: fig[k] for k in ("uav_id", "distance_km", "load", "prize", "capacity", "range_km", "usage")}
@@ -51,6 +59,7 @@ def routes_geojson(request: MissionCreate, summary: dict) -> dict:
             "demand": target.demand,
         }
         features.append({"type": "Feature", "geometry": _plain(mapping(Point(_xy(target)))), "properties": properties})
+    features += zone_features(mission_zones(request))
     return {"type": "FeatureCollection", "features": features}
 
 

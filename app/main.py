@@ -14,9 +14,11 @@ import json
 import logging
 import math
 import re
+import secrets
 import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from pathlib import Path
 
 from anyio.to_thread import current_default_thread_limiter
 from fastapi import FastAPI, Request, status
@@ -25,12 +27,13 @@ from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import InterfaceError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeout
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from . import crud
-from .api.routes import admin, health, missions, models
+from .api.routes import admin, health, maps, missions, models
 from .config import Settings, get_settings
 from .db import engine_for, make_session_factory, upgrade
 from .limits import RequestLimits
@@ -86,14 +89,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = cfg
     app.state.settings_keys = {crud.key_sha256(key): name for name, key in cfg.client_keys().items()}
     app.state.ready = threading.Event()
+    app.state.share_secret = cfg.share_secret or secrets.token_urlsafe(32)  # empty: links die with the process
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(OperationalError, _unavailable)
     app.add_exception_handler(InterfaceError, _unavailable)
     app.add_exception_handler(PoolTimeout, _unavailable)
     app.add_exception_handler(crud.Overloaded, _overloaded)
     app.add_exception_handler(StarletteHTTPException, _http_error)
-    for module in (health, missions, models, admin):
+    for module in (health, missions, maps, models, admin):
         app.include_router(module.router)
+    app.mount("/static", StaticFiles(directory=Path(__file__).parent / "static"), name="static")
     app.openapi = lambda: _openapi(app)
     origins = [o.strip() for o in cfg.cors_origins.split(",") if o.strip()]
     if origins:

@@ -14,8 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from models.problem import Instance, Plan, violations
+from models.repair import repair_routes
 
 from .geo import RANGE_MARGIN, fit_ranges, geodesic_m, make_frame, route_lonlat
+from .no_fly import MissionAirspace, mission_airspace
 from .schemas import MissionCreate
 
 __all__ = [
@@ -173,23 +175,33 @@ def plan_mission(
         alpha=request.alpha * unit_km,
         beta=request.beta,
     )
+    # 1b. No-fly zones: every planner's instance.dist flies around them (Instance.dist_matrix).
+    air = mission_airspace(request, frame)
+    if air is not None:
+        instance = instance.replace(dist_matrix=air.dist_matrix(instance))
     name = choose_planner(request.planner, router, allocator)
     used = _versions_used(name, router, allocator)
     limit = planner_time_limit(time_budget_s, overhead_s)
+    if air is not None:  # the obstacle metric's time (~2 s at N = 1000, 20 zones) comes off the budget
+        limit = planner_time_limit(max(time_budget_s - (time.perf_counter() - t0), 0.1), overhead_s)
     t1 = time.perf_counter()
 
     # 2. Plan in the frame; an infeasible plan is a planner bug, and the empty plan is the safe answer.
     if instance.num_targets == 0:
         plan = Plan.empty(instance, name)
     else:
-        plan = _planner(name, router, allocator, device).solve(instance, limit, seed)
+        plan = _solve(_planner(name, router, allocator, device), name, instance, limit, seed, air is not None)
         if violations(instance, plan):
             plan = Plan.empty(instance, name)
     t2 = time.perf_counter()
 
-    # 3. Back on the ground: every route within its range geodesically, whatever the projection did.
-    routes = fit_ranges(plan.routes, targets, starts, ends, range_m, prize)
-    summary = _summary(request, routes, targets, starts, ends, range_m, name, used)
+    # 3. Back on the ground: every route within its range geodesically, whatever the projection did
+    #    (measured on the polyline flown around the zones when there are any).
+    if air is None:
+        routes = fit_ranges(plan.routes, targets, starts, ends, range_m, prize)
+    else:
+        routes = _fit_flown(air, plan.routes, targets, starts, ends, range_m, prize)
+    summary = _summary(request, routes, targets, starts, ends, range_m, name, used, air, instance)
     t3 = time.perf_counter()
     summary["timings"] = {
         "projection_s": t1 - t0,
@@ -205,12 +217,44 @@ def plan_mission(
     )
 
 
-def _summary(request, routes, targets, starts, ends, range_m, planner, used: dict[str, VersionFile]) -> dict:
-    """Objective terms, per-UAV figures and the unserved targets with their reasons (JSON-ready)."""
+def _solve(planner, name: str, instance: Instance, limit: float, seed: int, zones: bool) -> Plan:
+    """``planner``'s plan; with zones, its routes repaired on the obstacle distances.
+
+    The learned planners (``+trans``) read coordinates, not ``instance.dist``: they plan on the
+    straight-line instance (so their own last check, on straight lines, keeps their routes) and
+    :func:`models.repair.repair_routes` then drops the targets the detours put out of range.
+    """
+    if not zones:
+        return planner.solve(instance, limit, seed)
+    planned = planner.solve(instance.replace(dist_matrix=None) if "+trans" in name else instance, limit, seed)
+    return Plan(repair_routes(instance, planned.routes), planned.planner, planned.wall_s)
+
+
+def _fit_flown(air: MissionAirspace, routes, targets, starts, ends, range_m, prize):
+    """:func:`app.airspace_io.fit_flown_ranges` on the mission's flown polylines."""
+    from .airspace_io import fit_flown_ranges
+
+    def stops(k, route):
+        return route_lonlat(starts[k], targets, ends[k], route)
+
+    return fit_flown_ranges(routes, stops, lambda a, b: air.flown(np.array([a, b])), range_m, prize)
+
+
+def _summary(
+    request, routes, targets, starts, ends, range_m, planner, used: dict[str, VersionFile], air=None, instance=None
+) -> dict:
+    """Objective terms, per-UAV figures and the unserved targets with their reasons (JSON-ready).
+
+    With zones, each UAV's entry also keeps ``path``, the polyline flown ([lon, lat] pairs), for the
+    GeoJSON (the API's UAVSummary does not show it).
+    """
     ids = [t.id for t in request.targets]
     uavs, served = [], set()
     for k, (uav, route) in enumerate(zip(request.fleet, routes, strict=True)):
-        length_km = geodesic_m(route_lonlat(starts[k], targets, ends[k], route)) / 1000.0 if route else 0.0
+        line = route_lonlat(starts[k], targets, ends[k], route)
+        if air is not None:
+            line = air.flown(line)
+        length_km = geodesic_m(line) / 1000.0 if route else 0.0
         load = float(sum(request.targets[i].demand for i in route))
         uavs.append(
             {
@@ -222,6 +266,7 @@ def _summary(request, routes, targets, starts, ends, range_m, planner, used: dic
                 "distance_km": length_km,
                 "range_km": uav.range_km,
                 "prize": float(sum(request.targets[i].prize for i in route)),
+                **({"path": line.tolist()} if air is not None and route else {}),
             }
         )
         served.update(route)
@@ -229,7 +274,7 @@ def _summary(request, routes, targets, starts, ends, range_m, planner, used: dic
     balance = float(usage.var())
     prize = float(sum(u["prize"] for u in uavs))
     distance = float(sum(u["distance_km"] for u in uavs))
-    reasons = _unserved_reasons(request, targets, starts, ends, range_m)
+    reasons = _unserved_reasons(request, targets, starts, ends, range_m, air, instance)
     return {
         "objective": prize - request.alpha * distance - request.beta * balance,
         "prize": prize,
@@ -246,9 +291,10 @@ def _summary(request, routes, targets, starts, ends, range_m, planner, used: dic
     }
 
 
-def _unserved_reasons(request, targets, starts, ends, range_m) -> list[str]:
-    """Per target: ``too_heavy`` (demand over every capacity), ``out_of_reach`` (no UAV that can carry it
-    reaches it and gets back within range, geodesically), else ``not_chosen``."""
+def _unserved_reasons(request, targets, starts, ends, range_m, air=None, instance=None) -> list[str]:
+    """Per target: ``in_no_fly_zone`` (inside a zone, margin included), ``too_heavy`` (demand over every
+    capacity), ``out_of_reach`` (no UAV that can carry it reaches it and gets back within range,
+    geodesically, and with zones also around them), else ``not_chosen``."""
     from .geo import GEOD
 
     n, k = len(targets), len(request.fleet)
@@ -261,8 +307,17 @@ def _unserved_reasons(request, targets, starts, ends, range_m) -> list[str]:
     capacity = np.array([u.capacity for u in request.fleet])
     carries = demand[None, :] <= capacity[:, None]
     reaches = (np.asarray(out) + np.asarray(back)) <= range_m[:, None]
+    in_zone = [None] * n
+    if air is not None:
+        in_zone = air.target_zones(targets)
+        d = instance.dist  # [N + 2K, N + 2K], planning units around the zones
+        nodes = np.arange(k)
+        around = d[n + nodes][:, :n] + d[:n, n + k + nodes].T  # [K, N]
+        reaches &= around <= instance.range[:, None] * (1 + RANGE_MARGIN)
     return [
-        "too_heavy"
+        "in_no_fly_zone"
+        if in_zone[i] is not None
+        else "too_heavy"
         if not carries[:, i].any()
         else "out_of_reach"
         if not (carries[:, i] & reaches[:, i]).any()

@@ -6,9 +6,10 @@ One family per resource: ``MissionCreate`` (the POST /plan body), ``MissionPubli
 
 from __future__ import annotations
 
-from typing import Literal
+from datetime import UTC, datetime
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, WithJsonSchema, field_validator
 
 __all__ = [
     "ApiKeyCreate",
@@ -26,12 +27,16 @@ __all__ = [
     "ModelVersionRef",
     "ModelVersionsPublic",
     "Readiness",
+    "ReplanCreate",
     "RetrainCreate",
     "Target",
+    "Timestamp",
     "TrainingRunPublic",
     "UAVIn",
+    "UAVState",
     "UAVSummary",
     "UnservedTarget",
+    "rfc3339",
 ]
 
 #: Strict types (no numbers as strings, no booleans as numbers), no NaN or infinity, no unknown fields.
@@ -48,7 +53,34 @@ MIN_RANGE_KM = 1e-3
 MIN_TIME_BUDGET_S = 0.1
 #: The largest objective weight accepted (alpha per km, beta).
 MAX_WEIGHT = 1e3
+#: The most no-fly zones (GeoJSON items plus ED-269 UASZones) one mission may carry.
+MAX_ZONES = 200
+#: The most zone vertices one mission may carry (the visibility graph grows with them).
+MAX_ZONE_VERTICES = 20_000
+#: The largest clearance kept from a no-fly zone, metres.
+MAX_MARGIN_M = 5000.0
 Status = Literal["queued", "running", "done", "failed"]
+
+
+def _from_epoch(value: object) -> object:
+    """Stored times are epoch seconds (floats): read them as aware UTC datetimes."""
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return datetime.fromtimestamp(value, UTC)
+    return value
+
+
+def rfc3339(value: datetime) -> str:
+    """``2026-12-16T04:02:13.123456Z``: RFC 3339, UTC, fixed width (sorts as it reads)."""
+    return value.astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+#: A time in the API: RFC 3339 in UTC with a ``Z`` (stored as epoch seconds).
+Timestamp = Annotated[
+    datetime,
+    BeforeValidator(_from_epoch),
+    PlainSerializer(rfc3339, return_type=str),
+    WithJsonSchema({"type": "string", "format": "date-time", "examples": ["2026-12-16T04:02:13.123456Z"]}),
+]
 
 
 class LonLat(BaseModel):
@@ -123,16 +155,89 @@ class MissionCreate(BaseModel):
     )
     alpha: float = Field(default=0.01, ge=0, le=MAX_WEIGHT, description="Objective weight of distance, per km.")
     beta: float = Field(default=0.1, ge=0, le=MAX_WEIGHT, description="Objective weight of the load-balance variance.")
+    no_fly_zones: list[dict[str, Any]] = Field(
+        default_factory=list,
+        max_length=MAX_ZONES,
+        description="No-fly zones: GeoJSON Polygon / MultiPolygon geometries, Features or FeatureCollections "
+        "(WGS84 [lon, lat]); routes fly around them, targets inside are unserved (in_no_fly_zone), a base "
+        "inside is a 422.",
+    )
+    no_fly_zones_ed269: dict[str, Any] | list[dict[str, Any]] | None = Field(
+        default=None,
+        description="No-fly zones as an EUROCAE ED-269 UASZoneVersion document (or a list of UASZone objects); "
+        "PROHIBITED, REQ_AUTHORISATION and CONDITIONAL zones count (docs/airspace.md).",
+    )
+    no_fly_margin_m: float = Field(
+        default=50.0, ge=0, le=MAX_MARGIN_M, description="Clearance kept from every no-fly zone, metres."
+    )
+    callback_url: str | None = Field(
+        default=None,
+        min_length=1,
+        max_length=2000,
+        description="Where the finished mission is POSTed (signed; host on WEBHOOK_ALLOWED_HOSTS).",
+    )
 
     @field_validator("targets")
     @classmethod
     def _targets_unique(cls, targets: list[Target]) -> list[Target]:
         return _unique_ids(targets, "target")
 
+    @field_validator("no_fly_zones")
+    @classmethod
+    def _zones_readable(cls, zones: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        from .airspace_io import check_zone_items
+
+        check_zone_items(zones, MAX_ZONE_VERTICES)
+        return zones
+
+    @field_validator("no_fly_zones_ed269")
+    @classmethod
+    def _ed269_readable(cls, document: dict | list | None) -> dict | list | None:
+        from .airspace_io import check_ed269
+
+        if document is not None:
+            check_ed269(document, MAX_ZONES, MAX_ZONE_VERTICES)
+        return document
+
     @field_validator("fleet")
     @classmethod
     def _fleet_unique(cls, fleet: list[UAVIn]) -> list[UAVIn]:
         return _unique_ids(fleet, "UAV")
+
+
+class UAVState(BaseModel):
+    """Where one UAV of the parent mission is now, and what it has left."""
+
+    model_config = _STRICT
+    id: str = Field(min_length=1, max_length=64, description="The UAV's id in the parent mission.")
+    position: LonLat = Field(description="Where it is now: its new route starts here.")
+    range_left_km: float = Field(
+        ge=MIN_RANGE_KM, le=MAX_RANGE_KM, description="Range it has left, km (geodesic), back to its end base."
+    )
+    payload_left: float = Field(
+        ge=MIN_CAPACITY, le=MAX_AMOUNT, description="Payload it can still deliver, in the capacity unit."
+    )
+
+
+class ReplanCreate(BaseModel):
+    """The body of POST /missions/{id}/replan: the fleet's state now and what changed.
+
+    Every UAV of the parent mission appears in ``uavs`` or in ``dropped``, exactly once.
+    """
+
+    model_config = _STRICT
+    uavs: list[UAVState] = Field(description="The UAVs still flying, with their state.")
+    dropped: list[str] = Field(default_factory=list, description="Ids of the UAVs that dropped out.")
+    served: list[str] = Field(default_factory=list, description="Ids of the parent's targets already served.")
+    new_targets: list[Target] = Field(default_factory=list, description="Targets to add (ids new to the mission).")
+    time_budget_s: float | None = Field(
+        default=None, ge=MIN_TIME_BUDGET_S, description="Seconds the replan may take; default the parent's."
+    )
+
+    @field_validator("uavs")
+    @classmethod
+    def _uavs_unique(cls, uavs: list[UAVState]) -> list[UAVState]:
+        return _unique_ids(uavs, "UAV")
 
 
 class UAVSummary(BaseModel):
@@ -148,7 +253,7 @@ class UAVSummary(BaseModel):
 
 class UnservedTarget(BaseModel):
     target_id: str
-    reason: Literal["too_heavy", "out_of_reach", "not_chosen"]
+    reason: Literal["in_no_fly_zone", "too_heavy", "out_of_reach", "not_chosen"]
 
 
 class ModelVersionRef(BaseModel):
@@ -185,8 +290,8 @@ ErrorCode = Literal["planner_error", "gave_up"]
 class MissionPublic(BaseModel):
     id: str
     status: Status
-    created_at: float
-    finished_at: float | None = None
+    created_at: Timestamp
+    finished_at: Timestamp | None = None
     error_code: ErrorCode | None = Field(default=None, description="Why it failed (null unless failed).")
     error: str | None = Field(default=None, description="One line saying why it failed (the log has the rest).")
     model_version_id: int | None = Field(
@@ -195,8 +300,31 @@ class MissionPublic(BaseModel):
         "version for greedy+trans and mcts+trans[-greedy] (summary.model_versions names the router too), the "
         "router version for <allocation>+trans.",
     )
+    parent_id: str | None = Field(default=None, description="The mission this one replans (POST .../replan).")
+    callback: dict[str, Any] | None = Field(
+        default=None,
+        description="The webhook's delivery: state (pending, delivered, failed), attempts, last_status, "
+        "delivered_at, last_error; null without a callback_url.",
+    )
     summary: MissionSummary | None = None
     request: MissionCreate | None = None
+
+    @classmethod
+    def of(cls, mission, result, with_request: bool = False) -> MissionPublic:
+        """A stored mission (``app.tables.Mission``) and its plan (None while unfinished)."""
+        return cls(
+            id=mission.id,
+            status=mission.status,
+            created_at=mission.created_at,
+            finished_at=mission.finished_at,
+            error_code=mission.error_code,
+            error=mission.error,
+            model_version_id=mission.model_version_id,
+            parent_id=mission.parent_id,
+            callback=mission.callback,
+            summary=result.summary if result is not None else None,
+            request=mission.request if with_request else None,
+        )
 
 
 class MissionsPublic(BaseModel):
@@ -214,7 +342,7 @@ class ModelVersionPublic(BaseModel):
         description="Mean greedy reward on val_set (normalised objective; an allocator's routed by val_set's router)."
     )
     active: bool
-    created_at: float
+    created_at: Timestamp
     training_run_id: int | None = Field(description="The training run that made it; null for shipped weights.")
 
 
@@ -256,8 +384,8 @@ class TrainingRunPublic(BaseModel):
     baseline_model_version_id: int | None = Field(description="The version that was active when the run ended.")
     baseline_val_reward: float | None = Field(description="Its reward on the same val_set (null: none to beat).")
     activated: bool | None = Field(description="Whether the new version became active (val_reward >= baseline).")
-    created_at: float
-    finished_at: float | None
+    created_at: Timestamp
+    finished_at: Timestamp | None
 
 
 class Message(BaseModel):
@@ -292,8 +420,8 @@ class ApiKeyCreated(BaseModel):
 class ApiKeyPublic(BaseModel):
     name: str
     source: Literal["settings", "database"] = Field(description="API_KEYS, or added through the admin API.")
-    created_at: float | None
-    revoked_at: float | None
+    created_at: Timestamp | None
+    revoked_at: Timestamp | None
 
 
 class ApiKeysPublic(BaseModel):

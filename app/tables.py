@@ -27,7 +27,8 @@ class Base(DeclarativeBase):
 
 class Mission(Base):
     """One POST /plan: the request as sent, its status (queued, running, done, failed) and the client
-    that sent it (``owner``, the API key's name; None while the service runs open)."""
+        that sent it (``owner``, the API key's name; None while the service runs open); ``parent_id`` the
+    mission a replan started from, ``callback`` the state of its webhook delivery."""
 
     __tablename__ = "missions"
 
@@ -42,6 +43,8 @@ class Mission(Base):
     finished_at: Mapped[float | None] = mapped_column(Float)
     model_version_id: Mapped[int | None] = mapped_column(ForeignKey("model_versions.id"))
     owner: Mapped[str | None] = mapped_column(String(64), index=True)
+    parent_id: Mapped[str | None] = mapped_column(String(32), index=True)  # the mission it replans
+    callback: Mapped[dict[str, Any] | None] = mapped_column(JSON)  # the webhook's delivery state
 
 
 class PlanResult(Base):

@@ -251,6 +251,13 @@ class Worker:
         self._finished(mission_id)
 
     def _finished(self, mission_id: str) -> None:
+        """After a mission is done or failed: its webhook (in the background), then ``on_finish``."""
+        try:
+            from .callbacks import deliver_in_background
+
+            deliver_in_background(self.settings, self.sessions, mission_id)
+        except Exception:
+            log.warning("webhook of mission %s not started", mission_id, exc_info=True)
         if self.on_finish is not None:
             try:
                 self.on_finish(mission_id)

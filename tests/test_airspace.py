@@ -133,7 +133,7 @@ def test_bad_dist_matrix_is_refused(matrix, message):
         inst.replace(dist_matrix=matrix)
 
 
-@pytest.mark.parametrize("planner", ["kmeans+ortools", "random+alns"])
+@pytest.mark.parametrize("planner", ["kmeans+ortools", "random+alns", "pyvrp"])
 def test_mission_behind_a_zone_flies_around_it(planner):
     """Routes planned on the obstacle metric serve every reachable target, fit their range on the
     detoured length, and their flown paths meet no zone interior."""
@@ -147,16 +147,6 @@ def test_mission_behind_a_zone_flies_around_it(planner):
             assert not crosses_interior(line, WALL)
             assert LineString(line).length == pytest.approx(route_length(inst, k, route))
             assert LineString(line).length <= inst.range[k] + 1e-9
-
-
-def test_pyvrp_plans_on_straight_lines_but_stays_feasible():
-    """PyVRP builds its own Euclidean matrix from the coordinates (it ignores dist_matrix); its
-    repair drops targets on instance.dist, so the plan is feasible but may serve less (here it
-    keeps (1, 0, 2) and loses target 3, which kmeans+ortools serves)."""
-    inst, _ = behind_the_wall()
-    plan = get_planner("pyvrp").solve(inst, 1.0, 0)
-    assert violations(inst, plan) == []
-    assert {0, 1, 2} <= {i for r in plan.routes for i in r}
 
 
 def test_target_reachable_only_in_a_straight_line_is_left_out():

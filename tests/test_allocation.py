@@ -80,3 +80,18 @@ def test_single_uav_gets_every_reachable_target():
     inst = generate_set(GeneratorConfig(num_targets=40, num_uavs=1), 1)[0]
     labels = KMeansAllocator().allocate(inst, np.random.default_rng(0))
     np.testing.assert_array_equal(labels, np.zeros(40, dtype=int))
+
+
+def test_coincident_targets_make_one_cluster():
+    """Three targets at one point and two UAVs: k-means makes one cluster (not an empty second one,
+    whose centroid would be NaN) and every target goes to one UAV."""
+    inst = Instance(
+        depot=np.array([0.5, 0.5]),
+        xy=np.full((3, 2), 0.6),
+        prize=np.ones(3),
+        demand=np.full(3, 0.1),
+        capacity=np.ones(2),
+        range=np.full(2, 2.0),
+    )
+    labels = KMeansAllocator().allocate(inst, np.random.default_rng(0))
+    assert len(set(labels.tolist())) == 1 and labels[0] in (0, 1)

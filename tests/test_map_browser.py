@@ -13,6 +13,7 @@ import re
 import shutil
 import subprocess
 import threading
+import time
 from collections.abc import Iterator
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -81,3 +82,49 @@ def test_missing_leaflet_is_reported(site, tmp_path):
     run = chromium(f"{base}/broken.html", tmp_path / "profile", "--dump-dom")
     state = drawn(run.stdout)
     assert state["ready"] == "0" and "could not load" in state["errors"] and "L is not defined" in state["errors"]
+
+
+@pytest.fixture
+def live_app(tmp_path) -> Iterator[str]:
+    """The real app (embedded worker, SQLite) served by uvicorn on a free port of 127.0.0.1."""
+    import socket
+
+    import uvicorn
+    from conftest_service import make_settings
+
+    from app.main import create_app
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    app = create_app(make_settings(f"sqlite:///{tmp_path / 'map.db'}", tmp_path))
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    base = f"http://127.0.0.1:{port}"
+    import httpx
+
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            if httpx.get(f"{base}/readyz").status_code == 200:
+                break
+        except httpx.HTTPError:
+            pass
+        assert time.monotonic() < deadline, "the app did not become ready"
+        time.sleep(0.2)
+    yield base
+    server.should_exit = True
+    thread.join(timeout=10)
+
+
+def test_map_served_by_the_app_draws_its_routes_and_zone(live_app, tmp_path):
+    """GET /missions/{id}/map of a mission planned around a zone, loaded from the running app: one
+    route, its targets and the zone drawn, Leaflet loaded from /static, no error."""
+    import httpx
+    from test_service_airspace import behind_the_wall
+
+    mission = httpx.post(f"{live_app}/plan", json=behind_the_wall("pyvrp"), timeout=30).json()
+    assert mission["status"] == "done"
+    run = chromium(f"{live_app}/missions/{mission['id']}/map", tmp_path / "profile", "--dump-dom")
+    assert drawn(run.stdout) == {"routes": "1", "targets": "6", "zones": "1", "errors": "", "ready": "1"}

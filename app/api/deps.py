@@ -22,7 +22,7 @@ from sqlalchemy.orm import Session
 from .. import crud
 from ..config import Settings
 
-__all__ = ["AdminDep", "ClientDep", "SessionDep", "SettingsDep", "auth_mode", "owner_of"]
+__all__ = ["AdminDep", "BearerDep", "ClientDep", "SessionDep", "SettingsDep", "auth_mode", "owner_of"]
 
 #: Seconds the answer "does the database hold client keys?" is reused.
 _KEYS_CACHE_S = 2.0
@@ -107,3 +107,5 @@ SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 SessionDep = Annotated[Session, Depends(get_session)]
 ClientDep = Annotated[object, Depends(require_client)]
 AdminDep = Depends(require_admin)
+#: The bearer credentials if any were sent (for routes that also take another proof, e.g. a share token).
+BearerDep = Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]

@@ -93,7 +93,8 @@ class KMeansAllocator:
         """Labels, shape (N,), one cluster per UAV; -1 for targets no UAV can serve alone."""
         labels = np.full(instance.num_targets, VIRTUAL_AGENT)
         candidates = np.flatnonzero(reachable_targets(instance))
-        num_clusters = min(instance.num_uavs, candidates.size)
+        # k-means makes no more clusters than distinct points (coincident targets left some empty)
+        num_clusters = min(instance.num_uavs, len(np.unique(instance.xy[candidates], axis=0)))
         if num_clusters == 0:
             return labels
         seed = int(rng.integers(2**31 - 1))

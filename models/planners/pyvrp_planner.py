@@ -127,7 +127,11 @@ class PyVRPPlanner:
         bases, base_of = np.unique(np.concatenate([instance.start, instance.end]), axis=0, return_inverse=True)
         base_of = base_of.reshape(-1)  # [2K]: depot of each start base, then of each end base
         xy = np.concatenate([bases, instance.xy])  # [num_bases + N, 2]
-        dist = np.ceil(np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1)) * s)
+        # Distances from instance.dist (straight lines, or e.g. around no-fly zones): each base is
+        # the first start/end node at its place, then the targets.
+        first_node = n + np.unique(base_of, return_index=True)[1]  # [num_bases]
+        nodes = np.concatenate([first_node, np.arange(n)])
+        dist = np.ceil(instance.dist[np.ix_(nodes, nodes)] * s)
         if dist.max(initial=0) > _MAX_DISTANCE:
             raise ValueError("distance_scale is too large for this instance's distances.")
         dist = dist.astype(np.int64)

@@ -1,4 +1,4 @@
-"""POST /plan, GET /missions, GET /missions/{id}, GET /missions/{id}/routes.geojson.
+"""POST /plan, POST /missions/{id}/replan, GET /missions, GET /missions/{id}, GET /missions/{id}/routes.geojson.
 
 ``POST /plan`` is asynchronous: its database work runs on the request threads (at most
 REQUEST_THREADS at once, each for one short transaction), and while it waits for the plan it holds
@@ -18,13 +18,15 @@ from fastapi.exceptions import RequestValidationError
 
 from ... import crud
 from ...geojson import GEOJSON_MEDIA_TYPE, routes_geojson
-from ...schemas import Message, MissionCreate, MissionPublic, MissionsPublic
+from ...schemas import Message, MissionCreate, MissionPublic, MissionsPublic, ReplanCreate
 from ..deps import ClientDep, SessionDep, SettingsDep, owner_of
 
 router = APIRouter(tags=["missions"])
 
 _NOT_FOUND = "Mission not found"
 MissionId = Annotated[str, Path(min_length=1, max_length=64, description="The mission's id.")]
+WaitQuery = Annotated[bool, Query(description="Wait for the plan (201), or answer 202 at once.")]
+IdempotencyKey = Annotated[str | None, Header(max_length=255)]
 
 #: Answers of every route that takes a body, beside its own.
 BODY_ERRORS = {
@@ -39,18 +41,7 @@ COMMON = {
 }
 
 
-def _public(mission, result, with_request: bool = False) -> MissionPublic:
-    return MissionPublic(
-        id=mission.id,
-        status=mission.status,
-        created_at=mission.created_at,
-        finished_at=mission.finished_at,
-        error_code=mission.error_code,
-        error=mission.error,
-        model_version_id=mission.model_version_id,
-        summary=result.summary if result is not None else None,
-        request=mission.request if with_request else None,
-    )
+_public = MissionPublic.of
 
 
 def _check_limits(body: MissionCreate, settings) -> None:
@@ -69,16 +60,57 @@ def _check_limits(body: MissionCreate, settings) -> None:
     if body.planner is not None and body.planner not in served_planners():
         known = ", ".join(served_planners())
         errors.append((("body", "planner"), f"unknown planner '{body.planner[:60]}' (known: {known})"))
+    errors += _callback_errors(body, settings) + _zone_errors(body)
     if errors:
-        raise RequestValidationError(
-            [{"type": "value_error", "loc": loc, "msg": msg, "input": None} for loc, msg in errors]
-        )
+        raise _invalid(errors)
 
 
-def _submit(request: Request, body: MissionCreate, key: str | None, owner: str | None) -> tuple:
+def _invalid(errors: list[tuple[tuple, str]]) -> RequestValidationError:
+    """A 422 (FastAPI's ``detail`` list) of (loc, message) pairs."""
+    return RequestValidationError(
+        [{"type": "value_error", "loc": loc, "msg": msg, "input": None} for loc, msg in errors]
+    )
+
+
+def _callback_errors(body: MissionCreate, settings) -> list[tuple[tuple, str]]:
+    """A callback_url while webhooks are off, or one off WEBHOOK_ALLOWED_HOSTS."""
+    from ...webhooks import validate_callback_url
+
+    if body.callback_url is None:
+        return []
+    if not settings.webhook_hosts():
+        return [(("body", "callback_url"), "webhooks are off (WEBHOOK_ALLOWED_HOSTS is empty)")]
+    try:
+        validate_callback_url(body.callback_url, settings.webhook_hosts())
+    except ValueError as exc:
+        return [(("body", "callback_url"), str(exc))]
+    return []
+
+
+def _zone_errors(body: MissionCreate) -> list[tuple[tuple, str]]:
+    """Every base inside a no-fly zone (and zones that cannot be placed in the mission's frame)."""
+    from ...no_fly import base_errors
+
+    try:
+        return base_errors(body)
+    except ValueError as exc:
+        return [(("body", "no_fly_zones"), f"the zones cannot be placed around this mission ({exc})")]
+
+
+def _submit(request: Request, body: MissionCreate, key: str | None, owner: str | None, parent_id=None) -> tuple:
     settings = request.app.state.settings
     with request.app.state.sessions() as session:
-        return crud.submit_mission(session, body, key, owner, settings.max_queue_depth)
+        return crud.submit_mission(session, body, key, owner, settings.max_queue_depth, parent_id)
+
+
+#: Answers of POST /plan (and of replan) beside 201.
+PLAN_ANSWERS = {
+    200: {"model": MissionPublic, "description": "Idempotent retry: the mission first created with this key"},
+    202: {"model": MissionPublic, "description": "Accepted (?wait=false, or not finished within the wait)"},
+    409: {"model": Message, "description": "Idempotency-Key reused with a different body"},
+    **BODY_ERRORS,
+    **COMMON,
+}
 
 
 def _read(request: Request, mission_id: str, client: object):
@@ -90,13 +122,7 @@ def _read(request: Request, mission_id: str, client: object):
     "/plan",
     status_code=status.HTTP_201_CREATED,
     response_model=MissionPublic,
-    responses={
-        200: {"model": MissionPublic, "description": "Idempotent retry: the mission first created with this key"},
-        202: {"model": MissionPublic, "description": "Accepted (?wait=false, or not finished within the wait)"},
-        409: {"model": Message, "description": "Idempotency-Key reused with a different body"},
-        **BODY_ERRORS,
-        **COMMON,
-    },
+    responses=PLAN_ANSWERS,
 )
 async def plan(
     body: MissionCreate,
@@ -104,8 +130,8 @@ async def plan(
     response: Response,
     settings: SettingsDep,
     client: ClientDep,
-    wait: Annotated[bool, Query(description="Wait for the plan (201), or answer 202 at once.")] = True,
-    idempotency_key: Annotated[str | None, Header(max_length=255)] = None,
+    wait: WaitQuery = True,
+    idempotency_key: IdempotencyKey = None,
 ) -> MissionPublic:
     """Plan a mission. Waits up to ``time_budget_s`` + ``WAIT_GRACE_S`` for the plan (201), else 202.
 
@@ -113,9 +139,14 @@ async def plan(
     stored: retry with the same Idempotency-Key).
     """
     deadline = time.monotonic() + body.time_budget_s + settings.wait_grace_s
+    return await _plan(body, request, response, settings, client, wait, idempotency_key, deadline)
+
+
+async def _plan(body, request, response, settings, client, wait, idempotency_key, deadline, parent_id=None):
+    """POST /plan's path (also replan's): check, submit (idempotent, shedding), wait, answer."""
     _check_limits(body, settings)
     try:
-        mission, created = await run_in_threadpool(_submit, request, body, idempotency_key, owner_of(client))
+        mission, created = await run_in_threadpool(_submit, request, body, idempotency_key, owner_of(client), parent_id)
     except crud.IdempotencyConflict:
         raise HTTPException(status.HTTP_409_CONFLICT, "Idempotency-Key was used with a different request") from None
     if wait and mission.status not in ("done", "failed"):
@@ -127,6 +158,39 @@ async def plan(
         response.status_code = status.HTTP_202_ACCEPTED
     response.headers["Location"] = str(request.url_for("read_mission", mission_id=mission.id))
     return _public(mission, result)
+
+
+@router.post(
+    "/missions/{mission_id}/replan",
+    status_code=status.HTTP_201_CREATED,
+    response_model=MissionPublic,
+    responses={**PLAN_ANSWERS, 404: {"model": Message, "description": _NOT_FOUND}},
+)
+async def replan(
+    mission_id: MissionId,
+    body: ReplanCreate,
+    request: Request,
+    response: Response,
+    settings: SettingsDep,
+    client: ClientDep,
+    wait: WaitQuery = True,
+    idempotency_key: IdempotencyKey = None,
+) -> MissionPublic:
+    """Replan a mission from the fleet's state now: a new mission (``parent_id`` = this one) whose
+    routes start at the UAVs' positions, with their range and payload left, over the targets not
+    yet served (plus ``new_targets``), back to their end bases. Then as ``POST /plan``."""
+    from ...replan import ReplanError, replan_request
+
+    started = time.monotonic()
+    found = await run_in_threadpool(_read, request, mission_id, client)
+    if found is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, _NOT_FOUND)
+    try:
+        new = replan_request(MissionCreate.model_validate(found[0].request), body)
+    except ReplanError as exc:
+        raise _invalid([(exc.loc, str(exc))]) from None
+    deadline = started + new.time_budget_s + settings.wait_grace_s
+    return await _plan(new, request, response, settings, client, wait, idempotency_key, deadline, mission_id)
 
 
 @router.get("/missions", response_model=MissionsPublic, responses=COMMON)
@@ -167,11 +231,17 @@ def read_mission(mission_id: MissionId, session: SessionDep, client: ClientDep) 
 def read_routes(mission_id: MissionId, session: SessionDep, client: ClientDep) -> Response:
     """Per-UAV LineStrings (MultiLineStrings where a route crosses the antimeridian) and per-target
     Points, WGS84 [lon, lat]."""
+    _, collection = finished_geojson(session, mission_id, client)
+    return Response(json.dumps(collection), media_type=GEOJSON_MEDIA_TYPE)
+
+
+def finished_geojson(session, mission_id: str, client: object) -> tuple:
+    """(mission, its FeatureCollection) of a done mission of ``client``; 404 when there is none, 409
+    while it is unfinished (or failed)."""
     found = crud.get_mission(session, mission_id, client)
     if found is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, _NOT_FOUND)
     mission, result = found
     if result is None:
         raise HTTPException(status.HTTP_409_CONFLICT, f"Mission is {mission.status}, not done")
-    collection = routes_geojson(MissionCreate.model_validate(mission.request), result.summary)
-    return Response(json.dumps(collection), media_type=GEOJSON_MEDIA_TYPE)
+    return mission, routes_geojson(MissionCreate.model_validate(mission.request), result.summary)
