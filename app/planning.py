@@ -300,13 +300,16 @@ def _unserved_reasons(request, targets, starts, ends, range_m, air=None, instanc
     n, k = len(targets), len(request.fleet)
     if n == 0:
         return []
-    lon, lat = np.repeat(targets[None, :, 0], k, 0), np.repeat(targets[None, :, 1], k, 0)  # [K, N]
-    _, _, out = GEOD.inv(np.repeat(starts[:, :1], n, 1), np.repeat(starts[:, 1:], n, 1), lon, lat)
-    _, _, back = GEOD.inv(lon, lat, np.repeat(ends[:, :1], n, 1), np.repeat(ends[:, 1:], n, 1))
+    # Round trips base -> target -> base, once per distinct pair of bases (fleets share depots).
+    pairs, pair_of = np.unique(np.hstack([starts, ends]), axis=0, return_inverse=True)  # [P, 4], [K]
+    lon, lat = np.repeat(targets[None, :, 0], len(pairs), 0), np.repeat(targets[None, :, 1], len(pairs), 0)
+    _, _, out = GEOD.inv(np.repeat(pairs[:, :1], n, 1), np.repeat(pairs[:, 1:2], n, 1), lon, lat)
+    _, _, back = GEOD.inv(lon, lat, np.repeat(pairs[:, 2:3], n, 1), np.repeat(pairs[:, 3:], n, 1))
+    round_trip = (np.asarray(out) + np.asarray(back)).reshape(len(pairs), n)[np.ravel(pair_of)]  # [K, N]
     demand = np.array([t.demand for t in request.targets])
     capacity = np.array([u.capacity for u in request.fleet])
     carries = demand[None, :] <= capacity[:, None]
-    reaches = (np.asarray(out) + np.asarray(back)) <= range_m[:, None]
+    reaches = round_trip <= range_m[:, None]
     in_zone = [None] * n
     if air is not None:
         in_zone = air.target_zones(targets)
