@@ -52,6 +52,7 @@ __all__ = [
     "register_shipped_weights",
     "revoke_api_key",
     "set_callback",
+    "set_progress",
     "submit_mission",
     "validation_set_key",
 ]
@@ -149,6 +150,14 @@ def get_mission(session: Session, mission_id: str, owner=ANYONE) -> tuple[Missio
     if mission is None or (owner is not ANYONE and mission.owner != owner):
         return None
     return mission, session.get(PlanResult, mission_id)
+
+
+def set_progress(session: Session, mission_id: str, progress: dict) -> None:
+    """Record a running mission's progress (nothing once it is no longer running)."""
+    session.execute(
+        update(Mission).where(Mission.id == mission_id, Mission.status == "running").values(progress=progress)
+    )
+    session.commit()
 
 
 def set_callback(session: Session, mission_id: str, state: dict) -> None:

@@ -8,6 +8,7 @@ Runs in a worker, never on the request path. The default planner is :data:`DEFAU
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -144,12 +145,17 @@ def plan_mission(
     router: VersionFile | None = None,
     allocator: VersionFile | None = None,
     device: str = "auto",
+    on_progress: Callable[[str, float | None], None] | None = None,
 ) -> PlanOutcome:
     """Plan ``request``; every route fits its UAV's capacity and, measured geodesically, its range.
 
     ``router`` and ``allocator`` are the model versions at hand (their files exist); the learned
-    planners run on ``device`` (``auto``: CUDA when available).
+    planners run on ``device`` (``auto``: CUDA when available). ``on_progress(phase, best_objective)``
+    hears the phases (projection, planning, checks) and, from planners that report it (``decompose``,
+    ``auto``), the best objective so far.
     """
+    report = on_progress or (lambda phase, best=None: None)
+    report("projection", None)
     t0 = time.perf_counter()
     targets = np.array([[t.lon, t.lat] for t in request.targets], dtype=float).reshape(-1, 2)
     depot = np.array([request.depot.lon, request.depot.lat])
@@ -185,15 +191,18 @@ def plan_mission(
     if air is not None:  # the obstacle metric's time (~2 s at N = 1000, 20 zones) comes off the budget
         limit = planner_time_limit(max(time_budget_s - (time.perf_counter() - t0), 0.1), overhead_s)
     t1 = time.perf_counter()
+    report(f"planning {name}", None)
 
     # 2. Plan in the frame; an infeasible plan is a planner bug, and the empty plan is the safe answer.
     if instance.num_targets == 0:
         plan = Plan.empty(instance, name)
     else:
-        plan = _solve(_planner(name, router, allocator, device), name, instance, limit, seed, air is not None)
+        planner = _reporting(_planner(name, router, allocator, device), on_progress)
+        plan = _solve(planner, name, instance, limit, seed, air is not None)
         if violations(instance, plan):
             plan = Plan.empty(instance, name)
     t2 = time.perf_counter()
+    report("checks", None)
 
     # 3. Back on the ground: every route within its range geodesically, whatever the projection did
     #    (measured on the polyline flown around the zones when there are any).
@@ -215,6 +224,16 @@ def plan_mission(
     return PlanOutcome(
         summary, {u.id: [ids[i] for i in r] for u, r in zip(request.fleet, routes, strict=True)}, planned_by
     )
+
+
+def _reporting(planner, on_progress):
+    """``planner`` with ``on_progress`` set where it takes one (a dataclass field of that name)."""
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(planner)} if dataclasses.is_dataclass(planner) else set()
+    if on_progress is None or "on_progress" not in names:
+        return planner
+    return dataclasses.replace(planner, on_progress=on_progress)
 
 
 def _solve(planner, name: str, instance: Instance, limit: float, seed: int, zones: bool) -> Plan:

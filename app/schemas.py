@@ -20,6 +20,7 @@ __all__ = [
     "LonLat",
     "Message",
     "MissionCreate",
+    "MissionProgress",
     "MissionPublic",
     "MissionSummary",
     "MissionsPublic",
@@ -287,6 +288,18 @@ class MissionSummary(BaseModel):
 ErrorCode = Literal["planner_error", "gave_up"]
 
 
+class MissionProgress(BaseModel):
+    """Where a running mission is (written at most every second while it runs)."""
+
+    phase: str = Field(description="projection, planning <planner>, the planner's own phase (e.g. round 3), checks.")
+    elapsed_s: float = Field(description="Seconds since the worker started it.")
+    best_objective: float | None = Field(
+        description="The planner's best objective so far, in the planning frame (close to the final objective, "
+        "which is measured geodesically); null for planners that do not report one."
+    )
+    updated_at: Timestamp
+
+
 class MissionPublic(BaseModel):
     id: str
     status: Status
@@ -306,6 +319,9 @@ class MissionPublic(BaseModel):
         description="The webhook's delivery: state (pending, delivered, failed), attempts, last_status, "
         "delivered_at, last_error; null without a callback_url.",
     )
+    progress: MissionProgress | None = Field(
+        default=None, description="While running (and after): the last progress the worker wrote."
+    )
     summary: MissionSummary | None = None
     request: MissionCreate | None = None
 
@@ -322,6 +338,7 @@ class MissionPublic(BaseModel):
             model_version_id=mission.model_version_id,
             parent_id=mission.parent_id,
             callback=mission.callback,
+            progress=mission.progress,
             summary=result.summary if result is not None else None,
             request=mission.request if with_request else None,
         )

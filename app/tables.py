@@ -45,6 +45,7 @@ class Mission(Base):
     owner: Mapped[str | None] = mapped_column(String(64), index=True)
     parent_id: Mapped[str | None] = mapped_column(String(32), index=True)  # the mission it replans
     callback: Mapped[dict[str, Any] | None] = mapped_column(JSON)  # the webhook's delivery state
+    progress: Mapped[dict[str, Any] | None] = mapped_column(JSON)  # phase, elapsed_s, best_objective
 
 
 class PlanResult(Base):

@@ -32,6 +32,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from . import crud
 from .config import Settings
 from .planning import VersionFile, plan_mission
+from .progress import MissionProgress
 from .schemas import MissionCreate
 from .tables import Job, Mission, PlanResult, TrainingRun, new_id
 
@@ -229,15 +230,17 @@ class Worker:
             mission.status = "running"
         started = time.time()
         budget = max(0.1, request.time_budget_s - (started - created_at))  # time already spent queued counts
-        outcome = plan_mission(
-            request,
-            time_budget_s=min(budget, request.time_budget_s),
-            overhead_s=self.settings.overhead_s,
-            seed=self.settings.seed,
-            router=router,
-            allocator=allocator,
-            device=self.settings.device,
-        )
+        with MissionProgress(self.sessions, mission_id) as progress:
+            outcome = plan_mission(
+                request,
+                time_budget_s=min(budget, request.time_budget_s),
+                overhead_s=self.settings.overhead_s,
+                seed=self.settings.seed,
+                router=router,
+                allocator=allocator,
+                device=self.settings.device,
+                on_progress=progress.report,
+            )
         outcome.summary["timings"]["queued_s"] = started - created_at
         with self.sessions() as session, session.begin():
             if not self._finish_job(session, claim, "done"):

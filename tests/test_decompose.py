@@ -163,3 +163,27 @@ def test_auto_plan_is_the_chosen_planners_plan():
     assert violations(instance, plan) == []
     large = AutoPlanner(large_targets=30)
     assert isinstance(large.choose(instance), DecomposePlanner)
+
+
+def test_progress_reports_every_round_with_a_j_that_never_drops():
+    """on_progress hears the construction, then each round, with the plan's J (never lower than before),
+    and the last J reported is the returned plan's."""
+    instance = mission(120, 6, 3)
+    heard: list[tuple[str, float]] = []
+    planner = DecomposePlanner(rounds=3, on_progress=lambda phase, best: heard.append((phase, best)))
+    plan = planner.solve(instance, 30.0, seed=0)
+    assert [phase for phase, _ in heard] == ["construction", "round 1", "round 2"]
+    objectives = [best for _, best in heard]
+    assert objectives == sorted(objectives)
+    assert objectives[-1] == pytest.approx(evaluate(instance, plan).objective)
+
+
+def test_auto_hands_progress_to_decompose():
+    """auto forwards on_progress to the decomposition planner it picks for a large mission."""
+    heard: list[str] = []
+    chosen = AutoPlanner(large_targets=10, on_progress=lambda phase, best: heard.append(phase)).choose(
+        mission(20, 2, 0)
+    )
+    assert isinstance(chosen, DecomposePlanner) and chosen.on_progress is not None
+    chosen.on_progress("construction", 1.0)
+    assert heard == ["construction"]

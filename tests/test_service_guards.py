@@ -260,3 +260,39 @@ def test_cors_is_off_by_default_and_follows_the_allow_list(fresh_database_url, t
         assert allowed.headers["access-control-allow-origin"] == "https://dispatch.example"
         other = client.options("/plan", headers={**preflight, "Origin": "https://evil.example"})
         assert "access-control-allow-origin" not in other.headers
+
+
+def large_mission(n: int = 600, k: int = 12, budget_s: float = 5.0) -> dict:
+    """``n`` targets spread over ~25 km around a depot, ``k`` UAVs of 10 kg and 60 km."""
+    import numpy as np
+
+    rng = np.random.default_rng(11)
+    targets = [
+        {"id": f"T{i}", "lon": 8.4 + float(rng.uniform(0, 0.3)), "lat": 47.3 + float(rng.uniform(0, 0.2)),
+         "prize": float(rng.integers(1, 10)), "demand": float(rng.uniform(0.1, 1.0))}
+        for i in range(n)
+    ]  # fmt: skip
+    fleet = [{"id": f"U{j}", "capacity": 10.0, "range_km": 60.0} for j in range(k)]
+    return {"depot": {"lon": 8.55, "lat": 47.4}, "targets": targets, "fleet": fleet, "time_budget_s": budget_s}
+
+
+def test_a_running_mission_shows_its_progress(fresh_database_url, tmp_path):
+    """While a large mission runs (auto -> decompose), GET /missions/{id} shows its phase, the seconds
+    elapsed and the best objective so far, renewed at least every 2 s; the plan ends done."""
+    settings = make_settings(fresh_database_url, tmp_path, max_targets=1000, max_uavs=20)
+    with TestClient(create_app(settings)) as client:
+        wait_ready(client)
+        mission = client.post("/plan?wait=false", json=large_mission()).json()
+        seen: list[dict] = []
+        deadline = time.monotonic() + 30
+        while (found := client.get(f"/missions/{mission['id']}").json())["status"] != "done":
+            assert found["status"] != "failed" and time.monotonic() < deadline, found
+            if found["status"] == "running" and found["progress"] is not None:
+                seen.append(found["progress"])
+            time.sleep(0.2)
+        assert seen, "no progress was shown while the mission ran"
+        assert any(p["best_objective"] is not None and p["phase"] in ("construction", "round 1") for p in seen), seen
+        elapsed = [p["elapsed_s"] for p in seen]
+        assert elapsed == sorted(elapsed) and max(b - a for a, b in zip([0.0, *elapsed], elapsed, strict=False)) < 2.5
+        assert found["progress"]["updated_at"].endswith("Z")
+        assert found["summary"]["planner"] == "auto"

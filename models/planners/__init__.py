@@ -71,7 +71,7 @@ def _with_options(planner: Planner, name: str, options: str, shown: str = "") ->
         routing = base.split("+", 1)[1] + ":" + text
         return dataclasses.replace(planner, router=_with_options(planner.router, routing, options, name))
     shown = shown or name
-    fields = {f.name: f for f in dataclasses.fields(planner) if f.name != "name"}
+    fields = {f.name: f for f in dataclasses.fields(planner) if f.name != "name" and not f.name.startswith("on_")}
     changes: dict = {"name": name}
     for item in options.split(":"):
         key, sep, text = item.partition("=")

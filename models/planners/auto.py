@@ -11,6 +11,7 @@ is exactly at PyVRP's level on the small missions (N = 80-300).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 from ..problem import Instance, Plan
@@ -33,11 +34,14 @@ class AutoPlanner:
     workers
         Worker processes of ``decompose`` (see
         :class:`~models.planners.decompose.DecomposePlanner`). Must be >= 1.
+    on_progress
+        Handed to ``decompose`` (its phase and objective after every round).
     """
 
     name: str = "auto"
     large_targets: int = 500
     workers: int = 1
+    on_progress: Callable[[str, float | None], None] | None = None
 
     def __post_init__(self) -> None:
         if self.large_targets < 1:
@@ -50,7 +54,7 @@ class AutoPlanner:
         if instance.num_targets >= self.large_targets:
             from .decompose import DecomposePlanner
 
-            return DecomposePlanner(workers=self.workers)
+            return DecomposePlanner(workers=self.workers, on_progress=self.on_progress)
         from .pyvrp_planner import PyVRPPlanner
 
         return PyVRPPlanner()

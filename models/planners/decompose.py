@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from multiprocessing import get_context
@@ -69,6 +70,9 @@ class DecomposePlanner:
     workers
         Processes solving a round's sub-problems in parallel; 1 solves them in this
         process. Must be >= 1.
+    on_progress
+        Called after every round with its phase (``construction``, ``round 3``) and the
+        plan's objective J so far (instance units); None: nobody listens.
     """
 
     name: str = "decompose"
@@ -77,6 +81,7 @@ class DecomposePlanner:
     iterations: int = 300
     rounds: int = 0
     workers: int = 1
+    on_progress: Callable[[str, float | None], None] | None = None
 
     def __post_init__(self) -> None:
         for field in ("group_size", "max_targets", "iterations", "workers"):
@@ -110,6 +115,8 @@ class DecomposePlanner:
                 for problem, routes in zip(problems, results, strict=True):
                     state.offer(problem.uavs.tolist(), [tuple(problem.targets[list(r)]) for r in routes])
                 anchors = state.anchors(anchors)
+                if self.on_progress is not None:
+                    self.on_progress("construction" if round_ == 0 else f"round {round_}", state.objective())
                 round_ += 1
         finally:
             if pool is not None:
