@@ -242,12 +242,18 @@ def route_length(instance: Instance, k: int, route) -> float:
     """Length of UAV k's route: start base -> targets in order -> end base.
 
     An empty route means the UAV stays on the ground: its length is 0, even
-    when its start and end bases differ.
+    when its start and end bases differ. Straight-line legs are computed from
+    the coordinates, exactly as :attr:`Instance.dist` computes them, unless that
+    matrix is given (``dist_matrix``) or built already: checking a plan of a
+    large mission never builds the dense (N + 2K)^2 matrix.
     """
     if len(route) == 0:
         return 0.0
     nodes = [instance.start_node(k), *route, instance.end_node(k)]
-    return float(instance.dist[nodes[:-1], nodes[1:]].sum())
+    if instance.dist_matrix is not None or "dist" in instance.__dict__:
+        return float(instance.dist[nodes[:-1], nodes[1:]].sum())
+    points = instance.points[nodes]
+    return float(np.sqrt(((points[:-1] - points[1:]) ** 2).sum(-1)).sum())
 
 
 def evaluate(instance: Instance, plan: Plan) -> Evaluation:

@@ -121,3 +121,19 @@ def test_invalid_values_rejected(line3, changes, message):
     with pytest.raises(ValueError) as info:
         line3.replace(**changes)
     assert str(info.value) == message
+
+
+def test_route_length_from_coordinates_equals_the_matrix_and_builds_none():
+    """Checking a plan measures straight legs from the coordinates, bit for bit what Instance.dist
+    gives, without building the dense matrix (large missions)."""
+    rng = np.random.default_rng(5)
+    instance = Instance(
+        depot=[0.5, 0.5], xy=rng.uniform(0, 1, (40, 2)), prize=np.ones(40), demand=np.full(40, 0.1),
+        capacity=[5.0, 5.0], range=[9.0, 9.0], start=rng.uniform(0, 1, (2, 2)),
+    )  # fmt: skip
+    plan = Plan((tuple(range(0, 12)), tuple(range(12, 20))))  # lengths about 7 and 5
+    lengths = [route_length(instance, k, route) for k, route in enumerate(plan.routes)]
+    assert violations(instance, plan) == [] and "dist" not in instance.__dict__
+    assert lengths == [
+        route_length(instance.replace(dist_matrix=instance.dist), k, r) for k, r in enumerate(plan.routes)
+    ]
