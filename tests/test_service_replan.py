@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest_service import make_settings, wait_ready
+from conftest_service import ADMIN_TOKEN, make_settings, wait_ready
 from fastapi.testclient import TestClient
 from test_service_airspace import planned
 
@@ -144,3 +144,14 @@ def test_map_opens_for_its_owner_or_a_share_token_only(keyed):
     replan = {"uavs": [state], "dropped": ["B"]}
     assert keyed.post(f"/missions/{mission['id']}/replan", json=replan, headers=BOB).status_code == 404
     assert keyed.post(f"/missions/{mission['id']}/replan", json=replan, headers=ALICE).status_code == 201
+
+
+def test_key_times_are_rfc3339_utc(keyed):
+    """A client key added through the admin API shows created_at as RFC 3339 UTC (Z); revoked_at
+    once revoked."""
+    admin = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+    assert keyed.post("/admin/api-keys", json={"name": "carol"}, headers=admin).status_code == 201
+    assert keyed.delete("/admin/api-keys/carol", headers=admin).status_code == 204
+    (carol,) = [k for k in keyed.get("/admin/api-keys", headers=admin).json()["data"] if k["name"] == "carol"]
+    assert carol["created_at"].endswith("Z") and carol["revoked_at"].endswith("Z")
+    assert carol["created_at"] <= carol["revoked_at"]
