@@ -127,3 +127,18 @@ def test_callback_url_while_webhooks_are_off_is_422(client):
     response = client.post("/plan", json={**two_uav_mission(), "callback_url": "http://127.0.0.1/hook"})
     assert response.status_code == 422
     assert "webhooks are off" in response.json()["detail"][0]["msg"]
+
+
+def test_failed_mission_is_delivered_too(hooked, receiver, monkeypatch):
+    """A mission whose planner raises ends failed, and its webhook says so (status failed, error_code)."""
+    import app.worker as worker_module
+
+    def broken(*args, **kwargs):
+        raise ValueError("injected planner bug")
+
+    monkeypatch.setattr(worker_module, "plan_mission", broken)
+    mission = hooked.post("/plan", json={**two_uav_mission(), "callback_url": receiver.url}).json()
+    assert delivered(hooked, mission["id"])["callback"]["state"] == "delivered"
+    ((_, raw, code),) = receiver.got
+    sent = json.loads(raw)
+    assert (code, sent["status"], sent["error_code"]) == (200, "failed", "planner_error")
