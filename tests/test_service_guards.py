@@ -163,45 +163,32 @@ def test_readyz_needs_a_live_worker(fresh_database_url, tmp_path):
         assert client.get("/readyz").json() == {"status": "ok", "database": "ok", "workers": 1, "auth": "open"}
 
 
-def test_worker_loop_survives_an_exception_in_claim(fresh_database_url, tmp_path, monkeypatch):
-    """An exception raised by the worker loop's own machinery (here: claiming) is logged and the loop
-    goes on: the mission is planned all the same."""
-    real_claim = worker_module.Worker.claim
-    raised = threading.Event()
-
-    def flaky_claim(self):
-        if not raised.is_set():
-            raised.set()
-            raise RuntimeError("injected: the pool is exhausted")
-        return real_claim(self)
-
-    monkeypatch.setattr(worker_module.Worker, "claim", flaky_claim)
-    with TestClient(create_app(make_settings(fresh_database_url, tmp_path))) as client:
-        wait_ready(client)
-        mission = client.post("/plan?wait=false", json=zurich_small()).json()
-        assert wait_done(client, mission["id"])["status"] == "done"
-        assert raised.is_set()
-
-
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
-def test_dead_worker_thread_is_restarted(fresh_database_url, tmp_path, monkeypatch):
-    """A worker thread that ends (here: SystemExit out of run_once) is restarted by its supervisor,
-    and the missions queued meanwhile are planned."""
-    real_run_once = worker_module.Worker.run_once
-    died = threading.Event()
+@pytest.mark.parametrize(
+    ("method", "fault"),
+    [
+        ("claim", RuntimeError("injected: the pool is exhausted")),  # the loop logs it, backs off, goes on
+        ("run_once", SystemExit("injected death")),  # the thread ends: its supervisor restarts it
+    ],
+)
+def test_a_fault_in_the_worker_loop_loses_no_mission(fresh_database_url, tmp_path, monkeypatch, method, fault):
+    """A fault injected once into the worker loop's machinery (an exception while claiming, or a
+    SystemExit that ends the worker thread) leaves the service planning: the mission is done."""
+    real = getattr(worker_module.Worker, method)
+    injected = threading.Event()
 
-    def dying_run_once(self):
-        if not died.is_set():
-            died.set()
-            raise SystemExit("injected death")
-        return real_run_once(self)
+    def faulty(self):
+        if not injected.is_set():
+            injected.set()
+            raise fault
+        return real(self)
 
-    monkeypatch.setattr(worker_module.Worker, "run_once", dying_run_once)
+    monkeypatch.setattr(worker_module.Worker, method, faulty)
     with TestClient(create_app(make_settings(fresh_database_url, tmp_path))) as client:
         wait_ready(client)
         mission = client.post("/plan?wait=false", json=zurich_small()).json()
         assert wait_done(client, mission["id"])["status"] == "done"
-        assert died.is_set()
+        assert injected.is_set()
 
 
 def test_a_failed_mission_says_one_line(fresh_database_url, tmp_path, monkeypatch):
