@@ -47,6 +47,8 @@ def _schemathesis(url: str, token: str, select: list[str], folder: Path) -> subp
         "2",
         "--seed",
         "2026",
+        "--request-timeout",
+        "60",  # a busy CI machine may answer slowly; slowness is not what this test is about
         "-H",
         f"Authorization: Bearer {token}",
         *select,
