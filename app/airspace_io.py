@@ -35,7 +35,7 @@ from shapely.geometry.base import BaseGeometry
 from models.airspace import Airspace, close_unreachable
 from models.problem import Instance
 
-from .geo import GEOD, Frame, geodesic_m
+from .geo import GEOD, Frame, fit_routes, geodesic_m
 
 __all__ = [
     "NO_FLY_RESTRICTIONS",
@@ -311,25 +311,15 @@ def fit_flown_ranges(
         Ranges in metres per UAV, and prizes per target.
 
     A route that is too long loses, one at a time, the target whose removal shortens it most per
-    unit of prize (as :func:`app.geo.fit_ranges`); each leg is measured once.
+    unit of prize (:func:`app.geo.fit_routes`, as :func:`app.geo.fit_ranges` on straight legs); each
+    leg's detour is measured once.
     """
     legs: dict[tuple[float, ...], float] = {}
 
-    def length(points: np.ndarray) -> float:
-        total = 0.0
-        for a, b in pairwise(points):
-            key = (*a, *b)
-            if key not in legs:
-                legs[key] = geodesic_m(leg_lonlat(a, b))
-            total += legs[key]
-        return total
+    def flown_m(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        for p, q in zip(a, b, strict=True):
+            if (key := (*p, *q)) not in legs:
+                legs[key] = geodesic_m(leg_lonlat(p, q))
+        return np.array([legs[(*p, *q)] for p, q in zip(a, b, strict=True)])
 
-    fitted = []
-    for k, given in enumerate(routes):
-        route = list(given)
-        while route and (base := length(stops(k, route))) > range_m[k]:
-            trials = [route[:j] + route[j + 1 :] for j in range(len(route))]
-            saved = [base - (length(stops(k, t)) if t else 0.0) for t in trials]
-            del route[int(np.argmax(np.array(saved) / (prize[route] + 1e-9)))]
-        fitted.append(tuple(route))
-    return tuple(fitted)
+    return fit_routes(routes, stops, range_m, prize, flown_m)

@@ -36,7 +36,6 @@ __all__ = [
     "beat",
     "client_of_key",
     "create_training_run",
-    "database_key_names",
     "drop_worker",
     "file_sha256",
     "finish_training_run",
@@ -448,11 +447,6 @@ def revoke_api_key(session: Session, name: str) -> bool:
 def list_api_keys(session: Session) -> list[ApiKey]:
     """Every key added through the admin API, revoked ones included, oldest first."""
     return list(session.scalars(select(ApiKey).order_by(ApiKey.id)))
-
-
-def database_key_names(session: Session) -> set[str]:
-    """Names of the clients with an unrevoked database key."""
-    return set(session.scalars(select(ApiKey.name).where(ApiKey.revoked_at.is_(None))))
 
 
 def has_api_keys(session: Session) -> bool:

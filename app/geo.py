@@ -14,13 +14,23 @@ The one path of the data (STYLE.md, rule 1):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from pyproj import Geod, Transformer
 
-__all__ = ["GEOD", "RANGE_MARGIN", "Frame", "fit_ranges", "geodesic_m", "make_frame", "route_lonlat"]
+__all__ = [
+    "GEOD",
+    "RANGE_MARGIN",
+    "Frame",
+    "fit_ranges",
+    "fit_routes",
+    "geodesic_m",
+    "make_frame",
+    "route_lonlat",
+    "straight_legs_m",
+]
 
 #: The WGS84 ellipsoid, for every length the service reports.
 GEOD = Geod(ellps="WGS84")
@@ -80,6 +90,11 @@ def route_lonlat(start: np.ndarray, targets: np.ndarray, end: np.ndarray, route:
     return np.vstack([start[None, :], targets[list(route)].reshape(-1, 2), end[None, :]])
 
 
+def straight_legs_m(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Geodesic metres from each row of ``a`` to the same row of ``b`` ([M, 2] degrees), one call."""
+    return np.asarray(GEOD.inv(a[:, 0], a[:, 1], b[:, 0], b[:, 1])[2], dtype=float).reshape(-1)
+
+
 def fit_ranges(
     routes: Sequence[Sequence[int]],
     targets: np.ndarray,
@@ -88,23 +103,36 @@ def fit_ranges(
     range_m: np.ndarray,
     prize: np.ndarray,
 ) -> tuple[tuple[int, ...], ...]:
-    """The routes with targets dropped until each route's geodesic length is within its range.
+    """The routes with targets dropped until each route's geodesic length (straight legs) is
+    within its range: :func:`fit_routes` on start base -> targets -> end base."""
+    return fit_routes(routes, lambda k, r: route_lonlat(starts[k], targets, ends[k], r), range_m, prize)
 
-    A route that is too long loses, one at a time, the target whose removal shortens it most per
-    unit of prize (the saving of target j is d(prev, j) + d(j, next) - d(prev, next), all legs of
-    a route measured in one vectorised call), until it fits; the empty route always fits, so this
-    terminates.
+
+def fit_routes(
+    routes: Sequence[Sequence[int]],
+    stops: Callable[[int, Sequence[int]], np.ndarray],
+    range_m: np.ndarray,
+    prize: np.ndarray,
+    legs_m: Callable[[np.ndarray, np.ndarray], np.ndarray] = straight_legs_m,
+) -> tuple[tuple[int, ...], ...]:
+    """The routes with targets dropped until each route's length on the ground is within its range.
+
+    ``stops(k, route)`` is UAV k's polyline of stops ([S, 2] degrees: start base, the route's
+    targets, end base) and ``legs_m(a, b)`` the metres flown between the rows of ``a`` and ``b``
+    (default: geodesic straight legs; around no-fly zones: the flown detours). A route that is too
+    long loses, one at a time, the target whose removal shortens it most per unit of prize (the
+    saving of target j is d(prev, j) + d(j, next) - d(prev, next), all of a route's legs measured in
+    one call), until it fits; the empty route always fits, so this terminates.
     """
     fitted = []
     for k, route in enumerate(routes):
         route = list(route)
         while route:
-            points = route_lonlat(starts[k], targets, ends[k], route)  # [m + 2, 2]
-            legs = np.asarray(GEOD.inv(points[:-1, 0], points[:-1, 1], points[1:, 0], points[1:, 1])[2])
+            points = stops(k, route)  # [m + 2, 2]
+            legs = legs_m(points[:-1], points[1:])
             if legs.sum() <= range_m[k]:
                 break
-            skips = np.asarray(GEOD.inv(points[:-2, 0], points[:-2, 1], points[2:, 0], points[2:, 1])[2])
-            saved = legs[:-1] + legs[1:] - skips  # [m]: what dropping each target saves
+            saved = legs[:-1] + legs[1:] - legs_m(points[:-2], points[2:])  # [m]: what dropping each saves
             del route[int(np.argmax(saved / (prize[route] + 1e-9)))]
         fitted.append(tuple(route))
     return tuple(fitted)
