@@ -44,7 +44,8 @@ def _schemathesis(url: str, token: str, select: list[str], folder: Path) -> subp
         "--max-examples",
         str(EXAMPLES),
         "--workers",
-        "2",
+        "1",  # two threads can trip CPython 3.11's ast.parse ("AST constructor recursion depth
+        # mismatch") inside hypothesis's lambda descriptions: a runtime error of the tool, not of the API
         "--seed",
         "2026",
         "--request-timeout",
