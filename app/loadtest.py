@@ -83,7 +83,9 @@ async def burst(
     """Send ``count`` concurrent POST /plan (a share ``wait_share`` with ``wait=true``) to ``url``."""
     report = BurstReport(requests=count)
     run = uuid.uuid4().hex[:8]
-    limits = httpx.Limits(max_connections=count, max_keepalive_connections=count)
+    # A fresh connection per request: reusing an idle keep-alive connection races the server closing
+    # it (uvicorn's keep-alive timeout), a client-side artefact that would count as a dropped one.
+    limits = httpx.Limits(max_connections=count, max_keepalive_connections=0)
     timeout = httpx.Timeout(budget_s + 60.0)
     started = time.monotonic()
     async with httpx.AsyncClient(base_url=url, limits=limits, timeout=timeout, headers=headers) as client:
