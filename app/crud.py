@@ -18,6 +18,8 @@ from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from models.hashing import file_sha256  # re-exported: the one file digest
+
 from .schemas import MissionCreate
 from .tables import ApiKey, Job, Mission, ModelVersion, PlanResult, TrainingRun, WorkerBeat, new_id
 
@@ -215,15 +217,6 @@ def allocator_validation_set_key(config: dict, router_sha256: str) -> str:
     an allocator's score depends on both."""
     slack = "/slack" if config.get("candidate_slack") else ""
     return f"{validation_set_key(config)}{slack}/router-{router_sha256[:12]}"
-
-
-def file_sha256(path: Path) -> str:
-    """The sha256 (hex) of a file's bytes."""
-    digest = hashlib.sha256()
-    with Path(path).open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 #: The shipped weights file of each kind of model version, in ``WEIGHTS_DIR``.
