@@ -203,6 +203,25 @@ def _cmd_train(args) -> None:
     print(f"{out}: step {result.step}, best validation reward {result.best_val:.4f}, {result.wall_s:.0f} s")
 
 
+def _cmd_teacher(args) -> None:
+    from dataclasses import replace
+
+    from models.neural.config import load_config
+    from models.neural.teacher import TeacherBudget, generate_teacher_set
+
+    if len(args.targets) != 2:
+        raise CliError("--targets needs two integers LOW,HIGH")
+    data = replace(load_config(args.config).data, num_targets=tuple(args.targets))
+    budget = TeacherBudget(max_iterations=args.iterations, time_cap_s=args.time_cap)
+    manifest = generate_teacher_set(
+        args.out, data, args.size, args.seed, budget, args.shard_size, args.workers, progress=not args.no_progress
+    )
+    print(
+        f"{args.out}: {manifest['count']}/{manifest['size']} teacher tours in {len(manifest['shards'])} shard(s), "
+        f"{manifest['wall_s']:.0f} s, sha256 {manifest['sha256']}"
+    )
+
+
 def _cmd_export(args) -> None:
     which = "latest" if args.latest else "best"
     run = args.run or f"out/{args.model}_run"
@@ -377,6 +396,21 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="run folder: checkpoints, log.csv (default out/<model>_run)")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if the run folder has a checkpoint")
     p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser(
+        "teacher", help="teacher tours for supervised router training: sub-problems solved by PyVRP (.npz shards)"
+    )
+    p.add_argument("--out", required=True, help="data set folder: shard-*.npz and manifest.json (resumed if present)")
+    p.add_argument("--size", type=int, required=True, help="sub-problems in the set")
+    p.add_argument("--config", default="configs/router.json", help="router config whose 'data' is the generator")
+    p.add_argument("--targets", type=_int_list, default=[10, 80], help="LOW,HIGH target count (default 10,80)")
+    p.add_argument("--seed", type=int, default=1, help="sub-problem i draws from seed [SEED, i] (default 1)")
+    p.add_argument("--iterations", type=int, default=500, help="PyVRP iterations per sub-problem (default 500)")
+    p.add_argument("--time-cap", type=_positive_float, default=30.0, help="seconds cap per sub-problem (default 30)")
+    p.add_argument("--shard-size", type=int, default=1000, help="sub-problems per shard (default 1000)")
+    p.add_argument("--workers", type=int, default=1, help="solver processes (default 1)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_teacher)
 
     p = sub.add_parser("export", help="write a training run's checkpoint as shipped weights + manifest")
     p.add_argument("model", choices=("router", "cact"), help="router, or cact (the allocator of a C-ACT run)")
