@@ -1,0 +1,224 @@
+"""Prize exchange: put better unserved targets into routes, in place of worse ones (Eq. (1)).
+
+On large missions the fleet's capacity binds (every UAV flies at 99 % of its
+payload or more), so J is decided by *which* targets are served: a plan gains by
+serving an unserved target u of a high prize per unit of demand in place of a
+served target t of a lower one. PyVRP's local search, run on groups of
+neighbouring routes, seldom finds such a move, because it takes two steps
+(drop t, which loses prize, then insert u, which the full payload forbids), and
+u may lie outside the group's cell (for example close to the depot, where every
+route passes). This module makes those moves directly over the whole plan:
+
+* **insert** u into route k where its payload and range still allow it;
+* **swap** t on route k for u, u inserted at its cheapest place in the route
+  without t.
+
+Each move is taken only if J = prize - alpha * distance - beta * Psi rises,
+balance term included, and the route stays within capacity and range (with
+:data:`models.problem.TOLERANCE`), so the plan is feasible and never worse
+after every move. For each unserved target (highest prize per demand first) the
+best move over the routes that pass near it is made. The search is
+deterministic: the same plan in, the same plan out.
+
+Lengths are leg sums over the instance's nodes: from the coordinates, or from
+``dist_matrix`` where one is given, as :func:`models.problem.route_length` sums
+them; no N x N matrix is built.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..problem import TOLERANCE, Instance
+
+__all__ = ["exchange"]
+
+#: Route nodes near an unserved target whose routes are tried for it.
+_NEAREST_NODES = 32
+
+
+def exchange(instance: Instance, routes: Sequence[Sequence[int]], stop_at: float) -> tuple[tuple[int, ...], ...]:
+    """Routes improved by insert and swap moves until none improves J or ``perf_counter() >= stop_at``.
+
+    Parameters
+    ----------
+    instance
+        The mission.
+    routes
+        A feasible plan's routes (target indices per UAV, fleet order).
+    stop_at
+        Absolute ``time.perf_counter()`` deadline in seconds.
+
+    Returns
+    -------
+    The improved routes: feasible, J never below that of ``routes``.
+    """
+    state = _Routes(instance, routes)
+    while time.perf_counter() < stop_at and state.one_pass(stop_at):
+        pass
+    return tuple(tuple(r) for r in state.routes)
+
+
+class _Routes:
+    """The routes with each UAV's length and load, and J's balance sums kept up to date."""
+
+    def __init__(self, instance: Instance, routes: Sequence[Sequence[int]]) -> None:
+        self.ins = instance
+        self.routes = [list(r) for r in routes]
+        self.served = np.zeros(instance.num_targets, dtype=bool)
+        for r in self.routes:
+            self.served[r] = True
+        self.length = np.array([self._legs(k, r).sum() for k, r in enumerate(self.routes)], dtype=float)
+        self.load = np.array([instance.demand[r].sum() for r in self.routes], dtype=float)
+        finite = np.isfinite(instance.capacity)
+        #: 1 / capacity where finite, 0 where unbounded (such a UAV's use counts as 0 in Psi).
+        self.inv_capacity = np.where(finite, 1.0 / np.where(finite, instance.capacity, 1.0), 0.0)
+
+    # -- distances ---------------------------------------------------------------------------
+    def _nodes(self, k: int, route: Sequence[int]) -> np.ndarray:
+        """Node indices start base, targets, end base of UAV k."""
+        return np.array([self.ins.start_node(k), *route, self.ins.end_node(k)], dtype=int)
+
+    def _between(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Leg lengths between node arrays ``a`` and ``b`` (elementwise, same shape)."""
+        if self.ins.dist_matrix is not None:
+            return self.ins.dist_matrix[a, b]
+        points = self.ins.points
+        return np.sqrt(((points[a] - points[b]) ** 2).sum(-1))
+
+    def _legs(self, k: int, route: Sequence[int]) -> np.ndarray:
+        """The route's legs; none for the empty route (it flies nothing)."""
+        if not route:
+            return np.zeros(0)
+        nodes = self._nodes(k, route)
+        return self._between(nodes[:-1], nodes[1:])
+
+    # -- the objective -----------------------------------------------------------------------
+    def _balance_after(self, k: int, new_load: np.ndarray) -> np.ndarray:
+        """Psi (variance of capacity use over the fleet) with UAV k's load set to each of ``new_load``."""
+        use = self.load * self.inv_capacity
+        s1, s2, n = use.sum() - use[k], (use**2).sum() - use[k] ** 2, len(use)
+        new_use = new_load * self.inv_capacity[k]
+        return (s2 + new_use**2) / n - ((s1 + new_use) / n) ** 2
+
+    # -- the search --------------------------------------------------------------------------
+    def one_pass(self, stop_at: float) -> bool:
+        """One sweep over the unserved targets, best prize per demand first; True if a move was made."""
+        ins = self.ins
+        ratio = ins.prize / np.maximum(ins.demand, 1e-12)
+        owners, coords = [], []
+        for k, r in enumerate(self.routes):
+            nodes = self._nodes(k, r)
+            owners.append(np.full(len(nodes), k))
+            coords.append(ins.points[nodes])
+        owner = np.concatenate(owners)
+        tree = cKDTree(np.concatenate(coords))
+        slack = ins.capacity - self.load
+        worst = ratio[self.served].min() if self.served.any() else np.inf
+        unserved = np.flatnonzero(~self.served)
+        keep = (ratio[unserved] > worst) | (ins.demand[unserved] <= slack.max() + TOLERANCE)
+        unserved = unserved[keep][np.argsort(-ratio[unserved[keep]], kind="stable")]
+        moved = False
+        nearest = min(_NEAREST_NODES, len(owner))
+        for u in unserved:
+            if time.perf_counter() >= stop_at:
+                break
+            _, near = tree.query(ins.points[u], k=nearest)
+            best_gain, best_move = TOLERANCE, None
+            for k in np.unique(owner[np.atleast_1d(near)]):
+                gain, move = self._best_move(int(k), int(u))
+                if gain > best_gain:
+                    best_gain, best_move = gain, move
+            if best_move is not None and self._apply(*best_move):
+                moved = True
+        return moved
+
+    def _best_move(self, k: int, u: int) -> tuple[float, tuple | None]:
+        """The best move of target u onto route k: (gain in J, (k, u, positions removed)).
+
+        Insert (nothing removed) or swap (one target removed). Two-for-one swaps were tried
+        and gained nothing on N = 3000 (capacity binds by tenths of a demand, not by whole targets).
+        """
+        route = self.routes[k]
+        nodes = self._nodes(k, route)
+        to_u = self._between(nodes, np.full(len(nodes), u))  # [m + 2]
+        legs = self._between(nodes[:-1], nodes[1:])  # [m + 1]
+        insert = to_u[:-1] + to_u[1:] - legs  # [m + 1] extra length of u on each leg
+        if not route:  # an empty route flies nothing: u alone costs both its legs
+            insert = to_u[:1] + to_u[1:]
+        best: tuple[float, tuple | None] = (0.0, None)
+        # 1. Insert u where it is cheapest.
+        i = int(np.argmin(insert))
+        gain = self._gains(k, u, np.zeros((1, 0), dtype=int), np.zeros(1), insert[i : i + 1])
+        if gain[0] > best[0]:
+            best = (float(gain[0]), (k, u, ()))
+        m = len(route)
+        if m == 0:
+            return best
+        # 2. Swap: drop the target at position j, insert u on the cheapest leg of the route without it.
+        bridge = self._between(nodes[:-2], nodes[2:])  # [m] the leg that replaces j's two legs
+        saved = legs[:-1] + legs[1:] - bridge  # [m] length saved by dropping j
+        on_bridge = to_u[:-2] + to_u[2:] - bridge  # [m] u on the new leg
+        prefix = np.minimum.accumulate(insert)  # cheapest of legs 0..i
+        suffix = np.minimum.accumulate(insert[::-1])[::-1]  # cheapest of legs i..m
+        left = np.r_[np.inf, prefix[: m - 1]]  # legs before j's first leg
+        right = np.r_[suffix[2:], np.inf]  # legs after j's second leg
+        added = np.minimum(on_bridge, np.minimum(left, right))  # [m]
+        positions = np.arange(m)[:, None]
+        gain = self._gains(k, u, positions, saved, added)
+        j = int(np.argmax(gain))
+        if gain[j] > best[0]:
+            best = (float(gain[j]), (k, u, (j,)))
+        return best
+
+    def _gains(self, k: int, u: int, removed: np.ndarray, saved: np.ndarray, added: np.ndarray) -> np.ndarray:
+        """Change of J for each candidate (-inf where infeasible): u in, positions ``removed`` [C, r] out.
+
+        ``saved`` and ``added`` [C] are the length the removals save and u's insertion adds.
+        """
+        ins = self.ins
+        out = np.asarray(self.routes[k], dtype=int)[removed] if removed.size else np.zeros(removed.shape, dtype=int)
+        new_load = self.load[k] - ins.demand[out].sum(1) + ins.demand[u]
+        new_length = self.length[k] - saved + added
+        balance = self._balance_after(k, np.array([self.load[k]]))[0]
+        gain = (
+            ins.prize[u]
+            - ins.prize[out].sum(1)
+            - ins.alpha * (added - saved)
+            - ins.beta * (self._balance_after(k, new_load) - balance)
+        )
+        ok = (new_load <= ins.capacity[k] + TOLERANCE) & (new_length <= ins.range[k] + TOLERANCE)
+        return np.where(ok, gain, -np.inf)
+
+    def _apply(self, k: int, u: int, removed: tuple[int, ...]) -> bool:
+        """Make the move if it holds when recomputed exactly: drop ``removed``, insert u on its cheapest leg.
+
+        Returns whether the move was made (the route stays feasible and J rises), else nothing changes.
+        """
+        ins, old = self.ins, self.routes[k]
+        route = [t for j, t in enumerate(old) if j not in removed]
+        nodes = self._nodes(k, route)
+        to_u = self._between(nodes, np.full(len(nodes), u))
+        insert = to_u[:-1] + to_u[1:] - self._between(nodes[:-1], nodes[1:])
+        route.insert(int(np.argmin(insert)), u)
+        length, load = float(self._legs(k, route).sum()), float(ins.demand[route].sum())
+        if length > ins.range[k] + TOLERANCE or load > ins.capacity[k] + TOLERANCE:
+            return False
+        out = [old[j] for j in removed]
+        balance = self._balance_after(k, np.array([self.load[k], load]))
+        gain = (
+            ins.prize[u]
+            - ins.prize[out].sum()
+            - ins.alpha * (length - self.length[k])
+            - ins.beta * (balance[1] - balance[0])
+        )
+        if gain <= TOLERANCE:
+            return False
+        self.served[out] = False
+        self.served[u] = True
+        self.routes[k], self.length[k], self.load[k] = route, length, load
+        return True
