@@ -117,20 +117,29 @@ def _chao_paths(spec: str) -> list[Path]:
     return paths
 
 
+def _planner_limits(items: list[str], default: float) -> dict[str, float]:
+    """Planner name -> its own time limit (``NAME@SECONDS``), else ``default``; unknown names are errors."""
+    from models.planners import get_planner
+
+    limits = {}
+    for item in items:
+        name, _, seconds = item.partition("@")
+        try:
+            limits[name] = _positive_float(seconds) if seconds else default
+        except argparse.ArgumentTypeError as exc:
+            raise CliError(f"--planners: {item}: time limit {exc}") from None
+        _planner(get_planner, name)
+    return limits
+
+
 def _cmd_bench(args) -> None:
     from models import bench
     from models.generate import GeneratorConfig, generate_set
     from models.io import read_instance
-    from models.planners import get_planner
 
-    limits = {}  # planner -> its own time limit ("name@seconds"), else --time-limit
-    for item in args.planners:
-        name, _, seconds = item.partition("@")
-        try:
-            limits[name] = _positive_float(seconds) if seconds else args.time_limit
-        except argparse.ArgumentTypeError as exc:
-            raise CliError(f"--planners: {item}: time limit {exc}") from None
-        _planner(get_planner, name)
+    if not args.planners:
+        raise CliError("bench: --planners is required (or name a benchmark: uavplan bench {large,service,throughput})")
+    limits = _planner_limits(args.planners, args.time_limit)
     instances, set_of = [], {}
     if args.chao:
         for path in _chao_paths(args.chao):
@@ -152,7 +161,7 @@ def _cmd_bench(args) -> None:
         markdown, rows = bench.chao_table(records, bench.read_bks(bks_path))
     else:
         markdown, rows = bench.factorial_table(records, args.pairs)
-    header = f"Command: `uavplan {' '.join(sys.argv[1:])}`\n\n"
+    header = f"Command: `uavplan {args.command_line}`\n\n"
     print(markdown)
     if args.markdown:
         Path(args.markdown).write_text(header + markdown + "\n")
@@ -160,6 +169,54 @@ def _cmd_bench(args) -> None:
         bench.write_csv(rows, args.csv)
     if args.records:
         bench.write_csv([r.__dict__ for r in records], args.records)
+
+
+def _cmd_bench_large(args) -> None:
+    from models import bench, bench_large
+
+    limits = _planner_limits(args.planners, args.time_limit)
+    records = []
+
+    def progress(run: bench_large.Measured) -> None:
+        r = run.record
+        print(
+            f"{r.instance} {r.planner}: J = {r.objective:.2f} in {r.wall_s:.2f} s, feasible {r.feasible}, "
+            f"peak {run.peak_mib:.0f} MiB (+ worker {run.worker_peak_mib:.0f} MiB)",
+            flush=True,
+        )
+        records.append(r)
+        if args.records:  # written after every run: a long benchmark keeps what it measured
+            bench.write_csv(records, args.records)
+
+    measured, bounds = bench_large.run(limits, args.sizes, args.count, args.seed, on_run=progress)
+    markdown = bench_large.report(measured, bounds, args.pairs)
+    print(markdown)
+    if args.markdown:
+        Path(args.markdown).write_text(f"Command: `uavplan {args.command_line}`\n\n" + markdown)
+
+
+def _cmd_bench_service(args) -> None:
+    import httpx
+
+    from .bench_service import generated_mission, plan_and_check
+
+    body = generated_mission(args.targets, args.uavs, args.budget, args.seed, args.planner)
+    headers = {"Authorization": f"Bearer {args.key}"} if args.key else None
+    with httpx.Client(base_url=args.url, headers=headers, timeout=args.budget + 60) as client:
+        try:
+            found = plan_and_check(client, body)
+        except httpx.HTTPError as exc:
+            raise CliError(f"{args.url}: {exc}") from None
+    print("\n".join(found.lines()))
+    if found.status != "done":
+        raise CliError(f"the mission ended {found.status!r} (HTTP {found.http_status})")
+
+
+def _cmd_bench_throughput(args) -> None:
+    from models.bench_router import router_throughput
+
+    for result in router_throughput(args.targets, args.count, args.repeats, args.threads, args.weights):
+        print(result.line())
 
 
 def _cmd_plot(args) -> None:
@@ -326,6 +383,54 @@ def _cmd_loadtest(args) -> None:
 
 
 # -- parser ----------------------------------------------------------------------
+def _sizes(text: str) -> list[tuple[int, int]]:
+    try:
+        sizes = [tuple(int(v) for v in item.split(":")) for item in _names(text)]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' should read N:K,N:K (targets:UAVs)") from None
+    if not sizes or any(len(size) != 2 or min(size) < 1 for size in sizes):
+        raise argparse.ArgumentTypeError(f"'{text}' should read N:K,N:K with N, K >= 1")
+    return sizes  # type: ignore[return-value]
+
+
+def _bench_kinds(bench: argparse.ArgumentParser) -> None:
+    """``uavplan bench KIND``: the benchmarks that are not planners side by side on one set."""
+    kinds = bench.add_subparsers(dest="kind", metavar="[KIND]", title="KIND (optional)")
+    p = kinds.add_parser(
+        "large",
+        help="large missions (depot at a random point), one fresh process per run: J, time, peak memory, bound",
+    )
+    p.add_argument("--sizes", type=_sizes, required=True, help="N:K,N:K (targets:UAVs), e.g. 1000:20,3000:40")
+    p.add_argument("--count", type=int, default=5, help="missions per size (default 5)")
+    p.add_argument("--planners", type=_names, required=True, help="as for bench: NAME or NAME@SECONDS, comma-separated")
+    p.add_argument("--time-limit", type=_positive_float, default=10.0, help="seconds per run without @S (default 10)")
+    p.add_argument("--seed", type=int, default=2026, help="mission and planner seed (default 2026)")
+    p.add_argument("--pairs", type=_pairs, default=[], help="Wilcoxon pairs A:B,C:D")
+    p.add_argument("--markdown", help="write the tables as Markdown here")
+    p.add_argument("--records", help="write every run as CSV here (rewritten after each run)")
+    p.set_defaults(func=_cmd_bench_large)
+
+    p = kinds.add_parser(
+        "service", help="POST /plan of one large generated mission to a running service; routes checked on WGS84"
+    )
+    p.add_argument("--url", default="http://127.0.0.1:8000", help="the service (default http://127.0.0.1:8000)")
+    p.add_argument("--targets", type=int, default=5000, help="targets (default 5000)")
+    p.add_argument("--uavs", type=int, default=50, help="UAVs (default 50)")
+    p.add_argument("--budget", type=_positive_float, default=60.0, help="time_budget_s (default 60)")
+    p.add_argument("--seed", type=int, default=0, help="mission seed (default 0)")
+    p.add_argument("--planner", default=None, help="planner to request (default: the service's)")
+    p.add_argument("--key", default="", help="client key (Authorization: Bearer), when the service has keys")
+    p.set_defaults(func=_cmd_bench_service)
+
+    p = kinds.add_parser("throughput", help="batched inference rate of the learned router (greedy and POMO-8), CPU")
+    p.add_argument("--targets", type=int, default=40, help="targets per single-UAV sub-problem (default 40)")
+    p.add_argument("--count", type=int, default=512, help="sub-problems per batched call (default 512)")
+    p.add_argument("--repeats", type=int, default=5, help="timed calls per decoding (default 5)")
+    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    p.add_argument("--weights", default=None, help="router weights (default weights/router.pt)")
+    p.set_defaults(func=_cmd_bench_throughput)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="uavplan", description="Mission planner for heterogeneous UAV fleets.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -352,12 +457,17 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="folder for the instance JSON files")
     p.set_defaults(func=_cmd_generate)
 
-    p = sub.add_parser("bench", help="compare planners; tables like the paper's Tables 2-3, or Chao gaps")
+    p = sub.add_parser(
+        "bench",
+        help="compare planners; tables like the paper's Tables 2-3, or Chao gaps (bench KIND: other benchmarks)",
+        description="Without KIND: planners on generated sets or Chao files. "
+        "With KIND (large, service, throughput): that benchmark; `uavplan bench KIND --help` lists its options.",
+    )
     p.add_argument(
         "--planners",
         type=_names,
-        required=True,
-        help="comma-separated planner names, each NAME or NAME@SECONDS; NAME:key=value:... sets options",
+        help="(required without KIND) comma-separated planner names, each NAME or NAME@SECONDS; "
+        "NAME:key=value:... sets options",
     )
     p.add_argument("--sizes", type=_int_list, default=[80, 100, 200, 300], help="N values (default 80,100,200,300)")
     p.add_argument("--uavs", type=int, default=6, help="K (default 6)")
@@ -375,6 +485,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", help="write the table as CSV here")
     p.add_argument("--records", help="write every run as CSV here")
     p.set_defaults(func=_cmd_bench)
+    _bench_kinds(p)
 
     p = sub.add_parser("plot", help="draw a plan's routes as PNG")
     p.add_argument("plan", help="plan JSON")
@@ -458,6 +569,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status."""
     parser = _parser()
     args = parser.parse_args(argv)
+    args.command_line = " ".join(sys.argv[1:] if argv is None else argv)  # for the header of bench tables
     from models.io import FormatError
 
     try:

@@ -22,7 +22,7 @@ import numpy as np
 from .problem import TOLERANCE
 from .stats import mean_ci95, wilcoxon_pair
 
-__all__ = ["bks_gap", "chao_table", "factorial_table", "relative_gap"]
+__all__ = ["bks_gap", "chao_table", "factorial_table", "markdown_table", "relative_gap"]
 
 
 def relative_gap(best: float, value: float) -> float:
@@ -64,7 +64,7 @@ def _pvalue(p: float) -> str:
     return f"{p:.2e}" if p < 1e-3 else f"{p:.4f}"
 
 
-def _markdown(header: Sequence[str], lines: Iterable[Sequence[str]], text_columns: int = 1) -> str:
+def markdown_table(header: Sequence[str], lines: Iterable[Sequence[str]], text_columns: int = 1) -> str:
     """A Markdown table, the first ``text_columns`` columns left-aligned and the rest right-aligned."""
     rule = [":---"] * text_columns + ["---:"] * (len(header) - text_columns)
     return "\n".join("| " + " | ".join(cells) + " |" for cells in [header, rule, *lines])
@@ -169,7 +169,7 @@ def factorial_table(records: Iterable, pairs: Sequence[tuple[str, str]] = ()) ->
         ]
         header = ["Method", "Obj", "Gap %", "Time (s)", "TCR %", "VA %", "Feasible"]
         plural = "" if count == 1 else "s"
-        blocks.append(f"### {set_name} ({size}, {count} instance{plural})\n\n" + _markdown(header, lines))
+        blocks.append(f"### {set_name} ({size}, {count} instance{plural})\n\n" + markdown_table(header, lines))
     if pairs:
         pair_rows = [_pair_row(s, a, b, [r for r in records if r.set_name == s]) for a, b in pairs for s in sets]
         rows.extend(pair_rows)
@@ -186,7 +186,7 @@ def factorial_table(records: Iterable, pairs: Sequence[tuple[str, str]] = ()) ->
         ]
         header = ["Set", "Comparison", "Pairs", "p-value", "Mean Obj A [95% CI]", "Mean Obj B [95% CI]"]
         title = "### Paired comparisons (Wilcoxon signed-rank test, two-sided; 95% CI by normal approximation)"
-        blocks.append(f"{title}\n\n" + _markdown(header, lines, text_columns=2))
+        blocks.append(f"{title}\n\n" + markdown_table(header, lines, text_columns=2))
     return "\n\n".join(blocks) + "\n", rows
 
 
@@ -279,7 +279,7 @@ def chao_table(records: Iterable, bks: Mapping[str, float]) -> tuple[str, list[d
         ]
         for row in summary
     ]
-    blocks = ["### Gap to best known solution, by set\n\n" + _markdown(header, lines, text_columns=2)]
+    blocks = ["### Gap to best known solution, by set\n\n" + markdown_table(header, lines, text_columns=2)]
     by_instance: dict[str, dict] = {}
     for row in runs:
         by_instance.setdefault(row["instance"], {"bks": row["bks"]})[row["planner"]] = row
@@ -291,7 +291,7 @@ def chao_table(records: Iterable, bks: Mapping[str, float]) -> tuple[str, list[d
             row = cells.get(p)
             line += [_num(row["prize"], 0), _num(row["gap_pct"])] if row else ["", ""]
         lines.append(line)
-    blocks.append("### Per instance\n\n" + _markdown(header, lines))
+    blocks.append("### Per instance\n\n" + markdown_table(header, lines))
     if notes:
         blocks.append("### Notes\n\n" + "\n".join(f"- {note}" for note in notes))
     return "\n\n".join(blocks) + "\n", [*runs, *summary]

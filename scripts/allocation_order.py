@@ -1,6 +1,6 @@
 """Compare target orders of the allocation environment with a cheapest-insertion policy (no learning).
 
-    .venv/bin/python scripts/allocation_order.py --sizes 80,200,300 --count 5
+    python -m scripts.allocation_order --sizes 80,200,300 --count 5
 
 For each order the policy gives every target, in that order, to the feasible UAV with the cheapest
 insertion into its estimated tour (the virtual agent when none is feasible); the router's greedy

@@ -1,6 +1,6 @@
 """Time the obstacle-aware distance matrix: N targets + 2K bases, Z zones of V vertices each.
 
-    .venv/bin/python scripts/bench_airspace.py --targets 1000 --uavs 6 --zones 20 --vertices 20 --repeats 3
+    python -m scripts.bench_airspace --targets 1000 --uavs 6 --zones 20 --vertices 20 --repeats 3
 
 Zones are random star-shaped polygons (radius 0.02-0.05 of the unit square) and points uniform in
 the unit square (the planning frame of app.geo.make_frame); prints the median of the repeats.

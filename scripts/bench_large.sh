@@ -1,15 +1,26 @@
 #!/usr/bin/env bash
-# The large-mission tables of docs/benchmarks.md ("Large missions"), one run at a time under the CPU lock.
-# Usage: scripts/bench_large.sh [out-folder]   (default docs/bench; about 45 minutes on 2 cores)
+# The large-mission tables of docs/bench/large.md, one `uavplan bench large` run after the other
+# (about 45 minutes on 2 cores). Run on a quiet machine: the comparison is at equal wall time.
+#
+#   scripts/bench_large.sh [OUT_DIR]     (default docs/bench)
+#
+# Environment: UAVPLAN (default .venv/bin/uavplan); UAVPLAN_LOCK=FILE runs each table under
+# `flock FILE` (a machine shared with other benchmarks).
 set -euo pipefail
+cd "$(dirname "$0")/.."
+UAVPLAN=${UAVPLAN:-.venv/bin/uavplan}
 out=${1:-docs/bench}
-run() { flock /tmp/uavplan-cpu.lock .venv/bin/python scripts/bench_large.py "$@"; }
+run() {  # NAME ARGS...: one table as Markdown + per-run records
+    local name=$1
+    shift
+    ${UAVPLAN_LOCK:+flock "$UAVPLAN_LOCK"} "$UAVPLAN" bench large "$@" \
+        --markdown "$out/$name.md" --records "$out/${name}_records.csv"
+}
 three=pyvrp,decompose,decompose:workers=2
 pairs=decompose:pyvrp,decompose:workers=2:pyvrp
-run --sizes 3000:40 --count 5 --planners $three --time-limit 30 --pairs $pairs --out "$out/large_n3000_30s"
-run --sizes 1000:20 --count 5 --planners $three --time-limit 10 --pairs $pairs --out "$out/large_n1000_10s"
-run --sizes 1000:20 --count 5 --planners $three --time-limit 30 --pairs $pairs --out "$out/large_n1000_30s"
-run --sizes 300:6,500:10 --count 5 --planners pyvrp,decompose --time-limit 10 --pairs decompose:pyvrp \
-  --out "$out/large_threshold_10s"
-run --sizes 5000:50 --count 3 --planners $three --time-limit 60 --pairs $pairs --out "$out/large_n5000_60s"
-run --sizes 10000:100 --count 2 --planners $three --time-limit 60 --pairs $pairs --out "$out/large_n10000_60s"
+run large_n3000_30s --sizes 3000:40 --count 5 --planners $three --time-limit 30 --pairs $pairs
+run large_n1000_10s --sizes 1000:20 --count 5 --planners $three --time-limit 10 --pairs $pairs
+run large_n1000_30s --sizes 1000:20 --count 5 --planners $three --time-limit 30 --pairs $pairs
+run large_threshold_10s --sizes 300:6,500:10 --count 5 --planners pyvrp,decompose --time-limit 10 --pairs decompose:pyvrp
+run large_n5000_60s --sizes 5000:50 --count 3 --planners $three --time-limit 60 --pairs $pairs
+run large_n10000_60s --sizes 10000:100 --count 2 --planners $three --time-limit 60 --pairs $pairs

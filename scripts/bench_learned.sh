@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# The learned planners' benchmarks of docs/benchmarks.md, one after the other (about 50 minutes on
+# The learned planners' benchmarks of docs/bench/router.md and docs/bench/learned.md, one after the other (about 50 minutes on
 # 2 cores): the router on K = 1, the K = 6 table (and N = 80 / 100 on 20 missions, and mcts+trans
 # with sampled final routes), K = 9 zero-shot, the MCTS simulation-count sweep and the N = 300
 # ablation. Run on a quiet machine: the time-limited planners share the cores.
 #
 #   scripts/bench_learned.sh [STEP...]     (default: all steps; names: k1 k6 k6small samples k9 sweep ablation)
+#
+# Environment: UAVPLAN (default .venv/bin/uavplan); UAVPLAN_LOCK=FILE runs each table under `flock FILE`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 UAVPLAN=${UAVPLAN:-.venv/bin/uavplan}
@@ -14,7 +16,7 @@ steps=("$@")
 bench() {  # NAME ARGS...: one table as Markdown + CSV (+ per-run records)
     local name=$1
     shift
-    "$UAVPLAN" bench "$@" --seed 2026 --jobs 2 \
+    ${UAVPLAN_LOCK:+flock "$UAVPLAN_LOCK"} "$UAVPLAN" bench "$@" --seed 2026 --jobs 2 \
         --markdown "$OUT/$name.md" --csv "$OUT/$name.csv" --records "$OUT/${name}_records.csv"
 }
 for step in "${steps[@]}"; do

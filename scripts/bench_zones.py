@@ -8,7 +8,7 @@ its routes then repaired on the true distances (models.repair.repair_routes). Ev
 by Eq. (1) on the true distances (evaluate on the instance with the matrix); "none" is the same
 planner on the same mission without zones, for reference.
 
-    flock /tmp/uavplan-cpu.lock .venv/bin/python scripts/bench_zones.py --count 5 --targets 100 --time-limit 3
+    python -m scripts.bench_zones --count 5 --targets 100 --time-limit 3
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from pathlib import Path
 
 import numpy as np
 from shapely.geometry import Point, box
@@ -27,7 +26,6 @@ from models.planners import get_planner
 from models.problem import Instance, Plan, evaluate, violations
 from models.repair import repair_routes
 
-ROOT = Path(__file__).resolve().parents[1]
 PLANNERS = ("kmeans+trans", "kmeans+ortools", "pyvrp")
 
 
@@ -53,14 +51,7 @@ def with_zones(instance: Instance, rng: np.random.Generator) -> tuple[Instance, 
 
 def planner(name: str):
     """The planner as the service builds it (kmeans+trans with the shipped router on the CPU)."""
-    if name != "kmeans+trans":
-        return get_planner(name)
-    from models.neural import TransformerRouter
-    from models.planners.allocation import KMeansAllocator
-    from models.planners.hierarchical import AllocateThenRoute
-
-    router = TransformerRouter(name="trans", pomo=True, weights=ROOT / "weights" / "router.pt", device="cpu")
-    return AllocateThenRoute(KMeansAllocator(), router)
+    return get_planner(f"{name}:device=cpu" if name == "kmeans+trans" else name)
 
 
 def solve(name: str, instance: Instance, time_limit: float, seed: int) -> tuple[Plan, float, int]:

@@ -4,9 +4,10 @@ This is the yardstick for :class:`models.planners.pyvrp_planner.PyVRPPlanner`: t
 same solver with none of our modelling choices (one vehicle type with ``m``
 vehicles, a fixed prize weight, default solver parameters). Run it as
 
-    python scripts/pyvrp_reference.py p4.2.j p7.3.m p5.4.v --time 3 --seed 0
+    python -m scripts.pyvrp_reference p4.2.j p7.3.m p5.4.v --time 3 --seed 0
 
-to print, per instance, the reference prize, our planner's prize and ``bks.csv``.
+to print, per instance, the reference prize, our planner's prize and ``bks.csv`` (the Chao folder
+of ``uavplan bench --chao``: ``$UAVPLAN_CHAO_DIR``, else ``../shared/benchmarks/top_chao``).
 """
 
 from __future__ import annotations
@@ -15,12 +16,15 @@ import argparse
 import csv
 import itertools
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 
-CHAO = Path("/work/shared/benchmarks/top_chao")
+from app.cli import CHAO_DIR as CHAO
+from models.io import read_chao
+from models.planners.pyvrp_planner import PyVRPPlanner
+from models.problem import evaluate, violations
+
 #: Integer distance = ceil(euclidean distance * DISTANCE_SCALE).
 DISTANCE_SCALE = 1000
 #: Integer prize = score * DISTANCE_SCALE * PRIZE_WEIGHT, so prizes dominate distance.
@@ -88,11 +92,6 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--time", type=float, default=3.0, help="seconds per run")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from models.io import read_chao
-    from models.planners.pyvrp_planner import PyVRPPlanner
-    from models.problem import evaluate, violations
 
     with open(CHAO / "bks.csv") as fh:
         bks = {row["instance"]: float(row["bks"]) for row in csv.DictReader(fh)}

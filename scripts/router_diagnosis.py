@@ -1,6 +1,6 @@
 """Where the learned router loses: the figures behind the router section of docs/benchmarks.md.
 
-    .venv/bin/python scripts/router_diagnosis.py [--weights PATH] [--threads 2]
+    python -m scripts.router_diagnosis [--weights PATH] [--threads 2]
 
 1. End of route on single-UAV missions of the paper's distribution (N = 20 / 40, 50 each, seed 7):
    capacity and range left after the greedy / POMO-8 route, and how many routes end although a

@@ -1,6 +1,6 @@
 """A router's share of the recorded PyVRP objectives on the K = 1 benchmark missions, without rerunning PyVRP.
 
-    .venv/bin/python scripts/router_k1_share.py [--weights PATH] [--records docs/bench/router_k1_records.csv]
+    python -m scripts.router_k1_share [--weights PATH] [--records docs/bench/router_k1_records.csv]
 
 Routes the 20 single-UAV missions per size of ``scripts/bench_learned.sh k1`` (N = 20 / 40 / 60,
 seed 2026) greedily and by POMO-8 and divides the mean objective by the mean PyVRP objective the

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Train the neural router in the background; rerun the same command to resume from the latest checkpoint.
+# Train the neural router in the background (`uavplan train router`); rerun the same command to resume from the latest checkpoint.
 #
 #   scripts/train_router_bg.sh [CONFIG] [OUT_DIR]      (defaults: configs/router.json, out/router_run)
 #
@@ -23,6 +23,6 @@ else
     LAUNCH=("$PYTHON")
 fi
 echo "=== $(date -Is) start: $CONFIG -> $OUT (nproc $NPROC)" >>"$OUT/train.log"
-nohup "${LAUNCH[@]}" -m models.neural train --config "$CONFIG" --out "$OUT" >>"$OUT/train.log" 2>&1 &
+nohup "${LAUNCH[@]}" -m app.cli train router --config "$CONFIG" --out "$OUT" >>"$OUT/train.log" 2>&1 &
 echo $! >"$OUT/train.pid"
 echo "training in the background (pid $!): tail -f $OUT/train.log; rerun this script to resume"

@@ -5,8 +5,11 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import time
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from models.bench import Record, default_set_name, read_bks, read_records, run, write_csv
@@ -290,3 +293,119 @@ def test_pool_workers_run_one_thread(monkeypatch):
         assert torch.get_num_threads() == 1 and os.environ["OMP_NUM_THREADS"] == "1"
     finally:
         torch.set_num_threads(before)
+
+
+# -- uavplan bench large: missions, fresh-process runs, the bound ----------------------------
+def test_knapsack_bound_hand_checked(line3):
+    """The bound takes targets by prize / demand, the last one fractionally, up to the fleet's total capacity."""
+    from models.bench_large import knapsack_bound
+
+    # line3: prize / demand = 4, 6, 1 -> T1 (q 0.5), T0 (q 0.5), T2 (q 1.0); total capacity 3.
+    # T1 and T0 fit (prize 5, load 1), then 2 of T2's demand of 1 would fit: all of it, prize 6.
+    assert knapsack_bound(line3) == pytest.approx(6.0)
+    # Capacity 0.75 in all: T1 whole (3), then 0.25 / 0.5 of T0 (1): 4.
+    assert knapsack_bound(line3.replace(capacity=[0.5, 0.25])) == pytest.approx(4.0)
+    # No target fits whole: a 0.2 / 0.5 fraction of T1's prize of 3.
+    assert knapsack_bound(line3.replace(capacity=[0.1, 0.1])) == pytest.approx(1.2)
+
+
+def test_knapsack_bound_is_above_every_plan(line3):
+    """No plan's objective exceeds the bound (here: the best of every feasible plan of line3 tried)."""
+    from models.bench_large import knapsack_bound
+    from models.problem import evaluate
+
+    plans = [Plan(routes, "x") for routes in (ROUTES["first"], ROUTES["both"], ((1,), (0,)), ((0, 1), ()))]
+    assert max(evaluate(line3, plan).objective for plan in plans) < knapsack_bound(line3)
+
+
+def test_large_missions_move_the_depot_and_do_not_depend_on_count():
+    """Mission i has its depot at a seeded random point (every UAV based there) whatever the count."""
+    from models.bench_large import missions, set_name
+
+    two, three = missions(20, 2, 2, seed=5), missions(20, 2, 3, seed=5)
+    assert [m.name for m in two] == [m.name for m in three[:2]]
+    for a, b in zip(two, three, strict=False):
+        np.testing.assert_array_equal(a.depot, b.depot)
+        np.testing.assert_array_equal(a.xy, b.xy)
+        np.testing.assert_array_equal(a.start, np.tile(a.depot, (2, 1)))
+    assert not np.allclose(two[0].depot, [0.5, 0.5]) and not np.allclose(two[0].depot, two[1].depot)
+    assert set_name(two[0]) == "n20-k2"
+
+
+def test_large_run_measures_each_planner_in_a_fresh_process():
+    """Each run is scored by Eq. (1) in the caller, with the peak memory of its own process, mission-major."""
+    from models.bench_large import knapsack_bound, missions, report, run
+
+    seen = []
+    measured, bounds = run({"kmeans+alns": 0.3, "random+alns": 0.2}, [(15, 2)], 2, seed=3, on_run=seen.append)
+    assert seen == measured
+    assert [(m.record.instance[-3:], m.record.planner) for m in measured] == [
+        ("000", "kmeans+alns"), ("000", "random+alns"), ("001", "kmeans+alns"), ("001", "random+alns"),
+    ]  # fmt: skip
+    instances = missions(15, 2, 2, seed=3)
+    assert bounds == {i.name: knapsack_bound(i) for i in instances}
+    for m in measured:
+        assert m.record.feasible and m.record.set_name == "n15-k2"
+        assert m.record.objective <= bounds[m.record.instance]
+        assert m.peak_mib > 10 and m.worker_peak_mib >= 0
+    assert measured[1].record.time_limit == 0.2
+    markdown = report(measured, bounds, [("kmeans+alns", "random+alns")])
+    assert "### Peak memory (max over missions)" in markdown and "kmeans+alns vs. random+alns" in markdown
+    mean_bound = np.mean(list(bounds.values()))
+    assert "| n15-k2 | kmeans+alns |" in markdown and f"| {mean_bound:.2f} |" in markdown
+
+
+def test_large_run_rejects_bad_arguments():
+    """No missions or no planners are errors, not empty tables."""
+    from models.bench_large import measure, missions, run
+
+    with pytest.raises(ValueError, match="count must be at least 1"):
+        run({"pyvrp": 1.0}, [(10, 1)], 0)
+    with pytest.raises(ValueError, match="planners must name at least one planner"):
+        run({}, [(10, 1)], 1)
+    with pytest.raises(ValueError, match="time_limit must be positive"):
+        measure("pyvrp", missions(10, 1, 1)[0], 0.0, 0)
+
+
+# -- uavplan bench throughput -----------------------------------------------------------------
+def test_router_throughput_times_greedy_then_pomo():
+    """Each decoding is timed `repeats` times on `count` sub-problems; POMO-8 scores at least greedy."""
+    import torch
+
+    from models.bench_router import router_throughput
+
+    before = torch.get_num_threads()
+    greedy, pomo = router_throughput(targets=8, count=6, repeats=2, threads=1)
+    assert torch.get_num_threads() == before  # restored
+    assert (greedy.decoding, pomo.decoding) == ("greedy", "POMO-8")
+    assert len(greedy.walls_s) == 2 and greedy.rate(greedy.median_s) == pytest.approx(6 / greedy.median_s)
+    assert pomo.mean_objective >= greedy.mean_objective - 1e-9  # best of 8 symmetric rollouts, greedy among them
+    assert greedy.line().startswith("greedy: 6 sub-problems of 8 targets, median ")
+    with pytest.raises(ValueError, match="repeats must be at least 1, got 0"):
+        router_throughput(repeats=0)
+
+
+# -- scripts/ ---------------------------------------------------------------------------------
+SCRIPTS = sorted((Path(__file__).resolve().parents[1] / "scripts").glob("*"))
+
+
+@pytest.mark.parametrize("path", [p for p in SCRIPTS if p.name != "__init__.py"], ids=lambda p: p.name)
+def test_scripts_hold_no_machine_paths_or_path_edits(path):
+    """A script names no absolute machine path (/work, /tmp, /home) and never edits sys.path."""
+    text = path.read_text()
+    assert "sys.path" not in text
+    assert not re.search(r"[\"'\s(=](/work|/tmp|/home)/", text), "absolute machine path"
+    if path.suffix == ".py":
+        assert f"python -m scripts.{path.stem}" in text, "the docstring gives the invocation"
+
+
+PY_SCRIPTS = [p for p in SCRIPTS if p.suffix == ".py" and p.stem != "__init__"]
+
+
+@pytest.mark.parametrize("path", PY_SCRIPTS, ids=lambda p: p.stem)
+def test_scripts_import_as_modules(path):
+    """Every Python script imports as ``scripts.NAME`` (what it uses still exists) and has a ``main``."""
+    import importlib
+
+    module = importlib.import_module(f"scripts.{path.stem}")
+    assert callable(module.main)

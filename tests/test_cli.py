@@ -75,8 +75,26 @@ def test_plot_draws_a_png(generated, tmp_path):
         (["curves", "no-such-run"], "no-such-run/log.csv: no such training log"),
         (["curves", str(BAD), "--labels", "a,b"], "--labels names 2 runs, but 1 are given"),
         (["bench", "--planners", "mcts+trans:sims=4", "--count", "1"], "bad planner option 'sims=4'"),
+        (["bench", "--sizes", "10"], "bench: --planners is required (or name a benchmark"),
+        (["bench", "large", "--sizes", "10:1", "--planners", "nope"], "unknown planner 'nope'"),
+        (["bench", "large", "--sizes", "10:1", "--count", "0", "--planners", "pyvrp"], "count must be at least 1"),
+        (["bench", "service", "--url", "http://127.0.0.1:9", "--targets", "2", "--uavs", "1"], "127.0.0.1:9: "),
+        (["bench", "throughput", "--repeats", "0"], "repeats must be at least 1, got 0"),
     ],
-    ids=["negative-prize", "chao-short-line", "missing-file", "empty-fleet", "no-log", "labels", "planner-option"],
+    ids=[
+        "negative-prize",
+        "chao-short-line",
+        "missing-file",
+        "empty-fleet",
+        "no-log",
+        "labels",
+        "planner-option",
+        "bench-no-planners",
+        "large-unknown-planner",
+        "large-no-missions",
+        "service-unreachable",
+        "throughput-repeats",
+    ],
 )
 def test_bad_input_is_one_line_and_exit_2(capsys, argv, message):
     """Bad input ends with one `uavplan: error:` line naming the problem, exit status 2, no traceback."""
@@ -125,3 +143,41 @@ def test_bench_pairs_may_name_planners_with_options():
         ("mcts+trans:simulations=40", "kmeans+trans"),
         ("pyvrp", "mcts+trans:value_pomo=true"),
     ]
+
+
+def test_bench_large_writes_the_tables_and_every_run(tmp_path):
+    """`uavplan bench large` scores each run, writes its command, the tables, peak memory, the bound and the runs."""
+    import csv
+
+    from models.bench_large import knapsack_bound, missions
+
+    table, records = tmp_path / "large.md", tmp_path / "large.csv"
+    argv = ["bench", "large", "--sizes", "20:2", "--count", "2", "--planners", "kmeans+alns@0.2,pyvrp",
+            "--time-limit", "0.3", "--pairs", "pyvrp:kmeans+alns",
+            "--markdown", str(table), "--records", str(records)]  # fmt: skip
+    assert main(argv) == 0
+    rows = list(csv.DictReader(records.open()))
+    assert [(r["planner"], float(r["time_limit"])) for r in rows] == [("kmeans+alns", 0.2), ("pyvrp", 0.3)] * 2
+    assert all(r["feasible"] == "True" and r["set_name"] == "n20-k2" for r in rows)
+    text = table.read_text()
+    assert text.startswith("Command: `uavplan ") and "bench large --sizes 20:2" in text
+    for part in ("### n20-k2 (N = 20, 2 instances)", "pyvrp vs. kmeans+alns", "### Peak memory", "### Upper bound"):
+        assert part in text
+    bound = sum(knapsack_bound(m) for m in missions(20, 2, 2)) / 2
+    assert f"| {bound:.2f} |" in text
+
+
+def test_bench_large_sizes_must_read_n_colon_k():
+    """--sizes of `bench large` is N:K pairs; anything else is refused by the parser."""
+    for sizes in ("1000", "1000:20:3", "0:5", "a:b"):
+        with pytest.raises(SystemExit) as info:
+            main(["bench", "large", "--sizes", sizes, "--planners", "pyvrp"])
+        assert info.value.code == 2
+
+
+def test_bench_throughput_prints_greedy_then_pomo(capsys):
+    """`uavplan bench throughput` prints one line per decoding with its rate."""
+    assert main(["bench", "throughput", "--targets", "6", "--count", "4", "--repeats", "1", "--threads", "1"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in lines] == ["greedy", "POMO-8"]
+    assert all("4 sub-problems of 6 targets" in line and "/s (slowest" in line for line in lines)
