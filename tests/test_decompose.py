@@ -16,8 +16,8 @@ from models.planners.pyvrp_planner import PyVRPPlanner
 from models.planners.subproblems import PlanState, group_uavs, sub_problems, sweep_anchors
 from models.problem import Instance, Plan, evaluate, violations
 
-#: A small work limit: the clock never binds, so plans are repeatable.
-QUICK = DecomposePlanner(group_size=3, max_targets=60, iterations=40)
+#: A small work limit: the clock never binds, so plans are repeatable (the rounds alone: no exchange phase).
+QUICK = DecomposePlanner(group_size=3, max_targets=60, iterations=40, exchange_share=0.0)
 
 
 def mission(n: int, k: int, index: int) -> Instance:
@@ -81,6 +81,16 @@ def test_improvement_never_returns_a_worse_or_infeasible_plan_than_its_construct
     improved = replace(QUICK, rounds=4).solve(instance, 30, index)
     assert violations(instance, built) == [] and violations(instance, improved) == []
     assert evaluate(instance, improved).objective >= evaluate(instance, built).objective
+
+
+@pytest.mark.parametrize("index", range(4))
+def test_the_exchange_phase_never_lowers_j_and_keeps_the_plan_feasible(index):
+    """The same rounds with the final exchange (exchange_share > 0) give a feasible plan with J at least as high."""
+    instance = mission(200 + 100 * index, 4 + 2 * index, index)
+    rounds = replace(QUICK, rounds=2).solve(instance, 30, index)
+    exchanged = replace(QUICK, rounds=2, exchange_share=0.1).solve(instance, 30, index)
+    assert violations(instance, exchanged) == []
+    assert evaluate(instance, exchanged).objective >= evaluate(instance, rounds).objective
 
 
 def test_improvement_rounds_raise_j_on_a_larger_mission():
@@ -166,13 +176,13 @@ def test_auto_plan_is_the_chosen_planners_plan():
 
 
 def test_progress_reports_every_round_with_a_j_that_never_drops():
-    """on_progress hears the construction, then each round, with the plan's J (never lower than before),
+    """on_progress hears the construction, then each round and the exchange, with the plan's J (never lower than before),
     and the last J reported is the returned plan's."""
     instance = mission(120, 6, 3)
     heard: list[tuple[str, float]] = []
     planner = DecomposePlanner(rounds=3, on_progress=lambda phase, best: heard.append((phase, best)))
     plan = planner.solve(instance, 30.0, seed=0)
-    assert [phase for phase, _ in heard] == ["construction", "round 1", "round 2"]
+    assert [phase for phase, _ in heard] == ["construction", "round 1", "round 2", "exchange"]
     objectives = [best for _, best in heard]
     assert objectives == sorted(objectives)
     assert objectives[-1] == pytest.approx(evaluate(instance, plan).objective)
