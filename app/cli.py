@@ -459,7 +459,7 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "bench",
-        help="compare planners; tables like the paper's Tables 2-3, or Chao gaps (bench KIND: other benchmarks)",
+        help="compare planners (the paper's Tables 2-3, or Chao gaps); bench large | service | throughput: the others",
         description="Without KIND: planners on generated sets or Chao files. "
         "With KIND (large, service, throughput): that benchmark; `uavplan bench KIND --help` lists its options.",
     )
