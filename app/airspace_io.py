@@ -7,7 +7,8 @@ The one path of the data (STYLE.md, rule 1), beside :mod:`app.geo`:
    such Features first.
 2. :func:`airspace_in_frame` projects the zones into the mission's planning frame
    (:func:`app.geo.make_frame`) and buffers them by a margin in metres: a
-   :class:`models.airspace.Airspace`, whose ``distance_matrix`` becomes ``Instance.dist_matrix``.
+   :class:`models.airspace.Airspace`, whose distances become the instance's metric
+   (:func:`obstacle_metric`, ``Instance.metric``; :func:`obstacle_dist_matrix` as a matrix).
 3. After planning, :func:`flown_lonlat` gives the polyline actually flown (detours included) and
    :func:`fit_flown_ranges` checks every route geodesically on it, as :func:`app.geo.fit_ranges`
    does on straight legs.
@@ -32,7 +33,8 @@ import shapely
 from shapely.geometry import Polygon, shape
 from shapely.geometry.base import BaseGeometry
 
-from models.airspace import Airspace, close_unreachable
+from models.airspace import Airspace
+from models.metric import MatrixMetric
 from models.problem import Instance
 
 from .geo import GEOD, Frame, fit_routes, geodesic_m
@@ -47,6 +49,7 @@ __all__ = [
     "fit_flown_ranges",
     "flown_lonlat",
     "obstacle_dist_matrix",
+    "obstacle_metric",
     "to_lonlat",
     "zone_features",
     "zone_ids_of",
@@ -280,12 +283,16 @@ def check_bases(airspace: Airspace, frame: Frame, zones: Sequence[Zone], bases: 
             raise ValueError(f"base {label} lies in no-fly zone {zone_id!r} (margin included).")
 
 
-def obstacle_dist_matrix(airspace: Airspace, instance: Instance) -> np.ndarray:
-    """``Instance.dist_matrix`` for ``instance`` (planning units): the obstacle-avoiding distances
+def obstacle_metric(airspace: Airspace, instance: Instance) -> MatrixMetric:
+    """``Instance.metric`` for ``instance`` (planning units): the obstacle-avoiding distances
     over ``instance.points``, with unreachable pairs set above twice the longest range plus one,
     so no feasible route uses them."""
-    ceiling = 2.0 * float(instance.range.max()) + 1.0
-    return close_unreachable(airspace.distance_matrix(instance.points), ceiling)
+    return airspace.metric(instance.points, ceiling=2.0 * float(instance.range.max()) + 1.0)
+
+
+def obstacle_dist_matrix(airspace: Airspace, instance: Instance) -> np.ndarray:
+    """:func:`obstacle_metric` as a matrix (read-only), for ``Instance.dist_matrix``."""
+    return obstacle_metric(airspace, instance).array
 
 
 # -- ground checks ---------------------------------------------------------------------------

@@ -8,8 +8,9 @@ The one path of the data (STYLE.md, rule 1):
 2. :func:`to_planar` maps lon/lat to that frame; ranges are divided by ``unit_m`` and shrunk by
    :data:`RANGE_MARGIN` for the projection's distortion.
 3. After planning, :func:`fit_ranges` measures every route geodesically on the WGS84 ellipsoid
-   (pyproj.Geod) and drops targets from any route longer than its range, so the guarantee holds
-   whatever the projection does.
+   (pyproj.Geod) and drops targets from any route longer than its range (the one repair,
+   :func:`models.repair.drop_until_feasible`, on geodesic legs), so the guarantee holds whatever
+   the projection does.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from pyproj import Geod, Transformer
+
+from models.repair import drop_until_feasible
 
 __all__ = [
     "GEOD",
@@ -119,20 +122,24 @@ def fit_routes(
 
     ``stops(k, route)`` is UAV k's polyline of stops ([S, 2] degrees: start base, the route's
     targets, end base) and ``legs_m(a, b)`` the metres flown between the rows of ``a`` and ``b``
-    (default: geodesic straight legs; around no-fly zones: the flown detours). A route that is too
-    long loses, one at a time, the target whose removal shortens it most per unit of prize (the
-    saving of target j is d(prev, j) + d(j, next) - d(prev, next), all of a route's legs measured in
-    one call), until it fits; the empty route always fits, so this terminates.
+    (default: geodesic straight legs; around no-fly zones: the flown detours). A route longer than
+    its range (no tolerance: metres on the ground) loses, one at a time, the target whose removal
+    shortens it most per unit of prize (the saving of target j is d(prev, j) + d(j, next) -
+    d(prev, next), all of a route's legs measured in one call), until it fits: the planners' own
+    repair, :func:`models.repair.drop_until_feasible`, on these legs.
     """
     fitted = []
     for k, route in enumerate(routes):
-        route = list(route)
-        while route:
-            points = stops(k, route)  # [m + 2, 2]
-            legs = legs_m(points[:-1], points[1:])
-            if legs.sum() <= range_m[k]:
-                break
-            saved = legs[:-1] + legs[1:] - legs_m(points[:-2], points[2:])  # [m]: what dropping each saves
-            del route[int(np.argmax(saved / (prize[route] + 1e-9)))]
-        fitted.append(tuple(route))
+        route = [int(i) for i in route]
+        if not route:
+            fitted.append(())
+            continue
+        points = stops(k, route)  # [m + 2, 2]: node s of the route is row s (0 start, m + 1 end)
+
+        def legs(a: np.ndarray, b: np.ndarray, points: np.ndarray = points) -> np.ndarray:
+            return legs_m(points[a], points[b])
+
+        position = range(1, len(route) + 1)
+        kept = drop_until_feasible(position, legs, 0, len(route) + 1, float(range_m[k]), prize[route], tolerance=0.0)
+        fitted.append(tuple(route[s - 1] for s in kept))
     return tuple(fitted)

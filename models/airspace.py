@@ -17,7 +17,9 @@ polygonal obstacles is a polyline whose inner vertices are convex corners of the
    computed as two min-plus products in numpy.
 
 A point inside a (buffered) obstacle sees nothing: its distances are ``inf``, as are those
-between points that no path joins (e.g. a target ringed by zones).
+between points that no path joins (e.g. a target ringed by zones). :meth:`Airspace.metric` gives
+the distances over an instance's nodes as a :class:`models.metric.MatrixMetric` (``inf`` closed
+to a ceiling above every range), the metric the planners read through ``Instance.metric``.
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ from scipy.sparse.csgraph import shortest_path
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.geometry.polygon import orient
+
+from .metric import MatrixMetric
 
 __all__ = ["EPS", "Airspace", "close_unreachable"]
 
@@ -189,6 +193,15 @@ class Airspace:
         via = _min_plus(to_corner, sight.T)  # [P, P]
         out = np.where(free, direct, np.minimum(via, via.T))
         return out
+
+    def metric(self, points: np.ndarray, ceiling: float) -> MatrixMetric:
+        """The obstacle-avoiding distances between ``points`` as a metric (e.g. over an instance's
+        :attr:`~models.problem.Instance.points`, for ``Instance(..., metric=...)``).
+
+        Pairs no path joins get ``ceiling`` (:func:`close_unreachable`; choose it above every
+        UAV's range, e.g. ``2 * max range + 1``, so no feasible route flies them).
+        """
+        return MatrixMetric(close_unreachable(self.distance_matrix(points), ceiling))
 
     def path(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """The shortest polyline from point a to point b around the obstacles, (M, 2) planning units.

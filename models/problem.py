@@ -11,9 +11,16 @@ U_k = load_k / Q_k (Eq. (2)).
 Node numbering
 --------------
 Targets are numbered 0..N-1 in input order. For distance look-ups the
-instance also numbers every UAV's start base N+k and its end base N+K+k, so
-``instance.dist`` is an (N + 2K) x (N + 2K) matrix of Euclidean distances, or the
-``dist_matrix`` given (e.g. obstacle-avoiding distances, :mod:`models.airspace`).
+instance also numbers every UAV's start base N+k and its end base N+K+k.
+
+Distances
+---------
+Every length comes from ``instance.metric`` (:mod:`models.metric`), asked for node indices:
+straight lines from the coordinates by default (:class:`~models.metric.EuclideanMetric`), or a
+given matrix (``dist_matrix``, e.g. obstacle-avoiding distances, :mod:`models.airspace`), or any
+other :class:`~models.metric.Metric`. ``instance.dist``, the dense (N + 2K) x (N + 2K) matrix, is
+built on demand for small missions; :func:`route_length`, :func:`evaluate` and :func:`violations`
+never build it, nor do the large-mission planners, which ask the metric for subsets.
 """
 
 from __future__ import annotations
@@ -23,6 +30,8 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+
+from .metric import EuclideanMetric, MatrixMetric, Metric
 
 __all__ = [
     "TOLERANCE",
@@ -66,10 +75,16 @@ class Instance:
         A label for tables and plots.
     dist_matrix
         Optional travel distances over :attr:`points`, shape (N + 2K, N + 2K), finite and >= 0
-        (e.g. around no-fly zones, :func:`models.airspace.Airspace.distance_matrix`). ``None``
-        (the default) means straight lines. When given, :attr:`dist` is this matrix (read-only),
-        so every planner that reads :attr:`dist` plans on it; keep it in step with the
-        coordinates when you ``replace()`` them.
+        (e.g. around no-fly zones, :meth:`models.airspace.Airspace.metric`): a convenience for
+        ``metric=MatrixMetric(dist_matrix)``. ``None`` (the default) means straight lines. When
+        given, :attr:`dist` is this matrix (read-only); keep it in step with the coordinates
+        when you ``replace()`` them.
+    metric
+        Where every length comes from (:class:`models.metric.Metric` over the N + 2K nodes).
+        ``None`` (the default) or an :class:`~models.metric.EuclideanMetric` means straight lines
+        between this instance's own coordinates (rebuilt whenever they change). A
+        :class:`~models.metric.MatrixMetric` sets ``dist_matrix`` to its matrix. Give either
+        ``metric`` or ``dist_matrix``; :meth:`replace` with one of them drops the other.
     """
 
     depot: np.ndarray
@@ -84,6 +99,7 @@ class Instance:
     beta: float = 0.1
     name: str = field(default="")
     dist_matrix: np.ndarray | None = None
+    metric: Metric = None  # type: ignore[assignment]  # None: straight lines, set in __post_init__
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -120,11 +136,32 @@ class Instance:
             bases.setflags(write=False)
             set_(self, attr, bases)
         self._check_values()
-        if self.dist_matrix is not None:
-            set_(self, "dist_matrix", self._checked_matrix(self.dist_matrix))
+        self._set_metric()
+
+    def _set_metric(self) -> None:
+        """Resolve ``metric`` and ``dist_matrix`` into one metric over the N + 2K nodes."""
+        set_ = object.__setattr__
+        metric, matrix = self.metric, self.dist_matrix
+        if matrix is not None:
+            carried = isinstance(metric, MatrixMetric) and metric.array is matrix  # by dataclasses.replace
+            if carried and metric.size == self.num_nodes:
+                return  # checked already
+            if not (carried or metric is None or isinstance(metric, EuclideanMetric)):
+                raise ValueError("give either metric or dist_matrix, not both.")
+            matrix = self._checked_matrix(matrix)
+            set_(self, "dist_matrix", matrix)
+            set_(self, "metric", MatrixMetric(matrix))
+        elif metric is None or isinstance(metric, EuclideanMetric):
+            set_(self, "metric", EuclideanMetric(self.points))
+        elif not isinstance(metric, Metric):
+            raise ValueError("metric must be a models.metric.Metric (pairs, matrix, subset, size).")
+        elif metric.size != self.num_nodes:
+            raise ValueError(f"metric must cover the N + 2K = {self.num_nodes} nodes.")
+        elif isinstance(metric, MatrixMetric):
+            set_(self, "dist_matrix", metric.array)
 
     def _checked_matrix(self, value) -> np.ndarray:
-        size = self.num_targets + 2 * self.num_uavs
+        size = self.num_nodes
         matrix = np.array(value, dtype=float)
         if matrix.shape != (size, size):
             raise ValueError(f"dist_matrix must be a square matrix over the N + 2K = {size} nodes.")
@@ -171,14 +208,21 @@ class Instance:
         points.setflags(write=False)
         return points
 
+    @property
+    def num_nodes(self) -> int:
+        """N + 2K, the number of nodes of :attr:`metric` (targets, start bases, end bases)."""
+        return self.num_targets + 2 * self.num_uavs
+
     @cached_property
     def dist(self) -> np.ndarray:
-        """Distance matrix over :attr:`points`, shape (N + 2K, N + 2K): ``dist_matrix`` if given,
-        else Euclidean."""
+        """The dense distance matrix of :attr:`metric`, shape (N + 2K, N + 2K), read-only.
+
+        ``dist_matrix`` itself if given, else built on first use (8 (N + 2K)^2 bytes: 830 MB at
+        N = 10,000, K = 100); code meant for large missions asks :attr:`metric` for subsets instead.
+        """
         if self.dist_matrix is not None:
             return self.dist_matrix
-        diff = self.points[:, None, :] - self.points[None, :, :]
-        dist = np.sqrt((diff**2).sum(-1))
+        dist = self.metric.matrix(np.arange(self.num_nodes))
         dist.setflags(write=False)
         return dist
 
@@ -191,7 +235,15 @@ class Instance:
         return self.num_targets + self.num_uavs + k
 
     def replace(self, **changes) -> Instance:
-        """A copy with some fields changed (``dataclasses.replace``)."""
+        """A copy with some fields changed (``dataclasses.replace``).
+
+        Changing ``dist_matrix`` (``None``: back to straight lines) drops the old metric, and
+        changing ``metric`` drops the old ``dist_matrix``.
+        """
+        if "dist_matrix" in changes:
+            changes.setdefault("metric", None)
+        elif "metric" in changes:
+            changes["dist_matrix"] = None
         return dataclasses.replace(self, **changes)
 
 
@@ -242,18 +294,14 @@ def route_length(instance: Instance, k: int, route) -> float:
     """Length of UAV k's route: start base -> targets in order -> end base.
 
     An empty route means the UAV stays on the ground: its length is 0, even
-    when its start and end bases differ. Straight-line legs are computed from
-    the coordinates, exactly as :attr:`Instance.dist` computes them, unless that
-    matrix is given (``dist_matrix``) or built already: checking a plan of a
-    large mission never builds the dense (N + 2K)^2 matrix.
+    when its start and end bases differ. The legs come from ``instance.metric``
+    (one vectorised call), bit for bit what :attr:`Instance.dist` holds, so
+    checking a plan of a large mission never builds the dense (N + 2K)^2 matrix.
     """
     if len(route) == 0:
         return 0.0
-    nodes = [instance.start_node(k), *route, instance.end_node(k)]
-    if instance.dist_matrix is not None or "dist" in instance.__dict__:
-        return float(instance.dist[nodes[:-1], nodes[1:]].sum())
-    points = instance.points[nodes]
-    return float(np.sqrt(((points[:-1] - points[1:]) ** 2).sum(-1)).sum())
+    nodes = np.array([instance.start_node(k), *route, instance.end_node(k)], dtype=int)
+    return float(instance.metric.pairs(nodes[:-1], nodes[1:]).sum())
 
 
 def evaluate(instance: Instance, plan: Plan) -> Evaluation:

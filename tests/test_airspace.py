@@ -10,6 +10,7 @@ import shapely
 from shapely.geometry import LineString, MultiPolygon, Polygon, box
 
 from models.airspace import Airspace, close_unreachable
+from models.metric import MatrixMetric
 from models.planners import get_planner
 from models.problem import Instance, Plan, route_length, violations
 from models.repair import repair_routes
@@ -83,6 +84,19 @@ def test_point_in_a_zone_is_unreachable():
     np.testing.assert_allclose(close_unreachable(d, 99.0), [[0, 99], [99, 0]])
     with pytest.raises(ValueError, match="no path joins"):
         air.path(np.array([0.0, 0.0]), np.array([0.5, 0.0]))
+
+
+def test_airspace_metric_is_the_instance_metric_around_the_zones():
+    """Airspace.metric: the obstacle distances as a MatrixMetric, unreachable pairs at the ceiling;
+    an instance given it flies around the wall (the same lengths as with its dist_matrix)."""
+    air = Airspace([WALL])
+    metric = air.metric(np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 0.0]]), ceiling=99.0)
+    assert isinstance(metric, MatrixMetric)
+    np.testing.assert_allclose(metric.array, [[0, AROUND_WALL, 99], [AROUND_WALL, 0, 99], [99, 99, 0]])
+    plain = Instance(np.zeros(2), [[1.0, 0.0]], [1.0], [0.0], [1.0], [5.0])
+    inst = plain.replace(metric=air.metric(plain.points, ceiling=11.0))
+    assert route_length(inst, 0, (0,)) == pytest.approx(2 * AROUND_WALL)
+    assert inst.dist_matrix is inst.metric.array
 
 
 @pytest.mark.parametrize(

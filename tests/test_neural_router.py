@@ -135,14 +135,16 @@ def _plan_of(sub: Subproblem, route: tuple[int, ...]) -> Plan:
     return Plan(tuple(routes))
 
 
-def test_trim_drops_the_last_targets_until_the_route_is_feasible():
-    """Route 0 -> (1,0) -> (2,0) -> (3,0) -> 0 is 6 long; with range 4.5 only (1,0), (2,0) (length 4) remain."""
+def test_trim_drops_targets_until_the_route_is_feasible():
+    """Route 0 -> (1,0) -> (2,0) -> (3,0) -> 0 is 6 long; with range 4.5 (3,0) goes (it alone saves
+    length: 1 + 3 - 2 = 2) and (1,0), (2,0) (length 4) remain. Over capacity (0.6 + 0.6 > 1) the
+    target with most demand per prize goes, the first of the tie, (1,0): (2,0), (3,0) carry 0.6."""
     instance = Instance(
         depot=[0, 0], xy=[[1, 0], [2, 0], [3, 0]], prize=[1, 1, 1], demand=[0, 0, 0], capacity=[1.0], range=[4.5]
     )
     assert trim_route(instance, 0, [0, 1, 2]) == (0, 1)
     assert trim_route(instance.replace(range=[6.0]), 0, [0, 1, 2]) == (0, 1, 2)
-    assert trim_route(instance.replace(demand=[0.6, 0.6, 0.0], range=[6.0]), 0, [0, 1, 2]) == (0,)
+    assert trim_route(instance.replace(demand=[0.6, 0.6, 0.0], range=[6.0]), 0, [0, 1, 2]) == (1, 2)
 
 
 def test_transformer_router_plans_feasibly_in_the_hierarchical_planner(weights, mission):

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from models.generate import GeneratorConfig, generate_set
-from models.planners.ortools_router import ORToolsRouter, _repair
+from models.planners.ortools_router import ORToolsRouter
 from models.problem import Instance, Plan, evaluate, route_length, violations
+from models.repair import repair_route
 
 #: Seconds per solve on the tiny instances: guided local search runs to its limit.
 TINY_S = 0.2
@@ -142,11 +143,11 @@ def test_returns_within_the_time_limit(num_targets, time_limit):
 
 
 def test_repair_drops_targets_until_feasible():
-    """A route over range is cut back, in real arithmetic, until it fits."""
+    """A route over range is cut back, in real arithmetic, until it fits (the router's recheck, models.repair)."""
     # The full square is 4 long; with range 3.5 one target must go; C (prize 0.5) saves most per prize.
     instance = _square(prize=[1.0, 1.0, 0.5, 0.01], range=[3.5])
-    assert _repair(instance, 0, (0, 1, 2)) == (0, 1)
-    assert _repair(instance.replace(range=[0.5]), 0, (0, 1, 2)) == ()
+    assert repair_route(instance, 0, (0, 1, 2)) == (0, 1)
+    assert repair_route(instance.replace(range=[0.5]), 0, (0, 1, 2)) == ()
 
 
 @pytest.mark.parametrize(

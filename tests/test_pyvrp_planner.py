@@ -133,7 +133,7 @@ def test_a_route_beyond_its_range_is_repaired_by_dropping_targets():
     UAV 1 flying T0 then T1 covers 1 + sqrt(5) + 2 = 5.24 > 4.5; dropping T0 saves
     1.24 per unit of prize, dropping T1 saves 3.24 / 3 = 1.08, so T0 goes and (T1,) fits.
     """
-    from models.planners.pyvrp_planner import _repair
+    from models.repair import repair_routes
 
     instance = two_ranges()
-    assert _repair(instance, Plan(((), (0, 1)))).routes == ((), (1,))
+    assert repair_routes(instance, ((), (0, 1))) == ((), (1,))

@@ -7,7 +7,7 @@ sorted by size and decoded in padded batches, greedy (one rollout) or POMO
 followed by sampled rollouts within a time budget (not in the paper: an
 anytime use of the time a planner is given). Every route is
 then rechecked with the instance's own float64 distances and, should rounding
-have made it infeasible, trimmed from the end until it is feasible.
+have made it infeasible, repaired by dropping targets (:func:`models.repair.repair_route`).
 :class:`TransformerRouter` wraps it in the router interfaces.
 """
 
@@ -23,7 +23,8 @@ import numpy as np
 import torch
 
 from ..planners.base import Deadline
-from ..problem import TOLERANCE, Instance, route_length
+from ..problem import Instance, route_length
+from ..repair import repair_route
 from .augment import NUM_SYMMETRIES, augment
 from .checkpoint import load_weights
 from .decode import Greedy, Rollout, Sampling, best_of
@@ -77,14 +78,9 @@ def load_policy(weights: str | Path | None = None, device: str = "auto") -> Rout
 
 
 def trim_route(instance: Instance, uav: int, route: Sequence[int]) -> tuple[int, ...]:
-    """The longest prefix of ``route`` that meets UAV ``uav``'s capacity and range in real arithmetic."""
-    route = list(route)
-    while route and (
-        route_length(instance, uav, route) > instance.range[uav] + TOLERANCE
-        or instance.demand[route].sum() > instance.capacity[uav] + TOLERANCE
-    ):
-        route.pop()
-    return tuple(route)
+    """``route`` made to meet UAV ``uav``'s capacity and range in real arithmetic: the one repair,
+    :func:`models.repair.repair_route` (most length, or load, saved per unit of prize first)."""
+    return repair_route(instance, uav, route)
 
 
 def decode_routes(actions: torch.Tensor, subs: Sequence[Subproblem]) -> list[tuple[int, ...]]:

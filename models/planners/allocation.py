@@ -61,10 +61,10 @@ def cluster_values(instance: Instance, labels: np.ndarray, num_clusters: int) ->
 
 def reachable_targets(instance: Instance) -> np.ndarray:
     """Targets some UAV can serve on its own: q_i <= Q_k and c(start_k, i) + c(i, end_k) <= L_k; (N,) bool."""
-    n = instance.num_targets
-    starts = [instance.start_node(k) for k in range(instance.num_uavs)]
-    ends = [instance.end_node(k) for k in range(instance.num_uavs)]
-    out_and_back = instance.dist[starts, :n] + instance.dist[:n, ends].T  # [K, N]
+    n, k = instance.num_targets, np.arange(instance.num_uavs)
+    targets = np.arange(n)[None, :]
+    pairs = instance.metric.pairs
+    out_and_back = pairs(n + k[:, None], targets) + pairs(targets, n + instance.num_uavs + k[:, None])  # [K, N]
     fits = (out_and_back <= instance.range[:, None]) & (instance.demand[None, :] <= instance.capacity[:, None])
     return fits.any(0)
 

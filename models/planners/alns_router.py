@@ -255,12 +255,12 @@ def _context(instance: Instance, uav: int, targets: np.ndarray) -> tuple[_Contex
     ids = np.unique(targets)
     capacity, range_ = float(instance.capacity[uav]), float(instance.range[uav])
     limit = range_ - 1e-12 * max(1.0, range_)
-    alone = instance.dist[s, ids] + instance.dist[ids, e] if ids.size else np.zeros(0)
+    alone = instance.metric.pairs(s, ids) + instance.metric.pairs(ids, e) if ids.size else np.zeros(0)
     ids = ids[(instance.demand[ids] <= capacity) & (alone <= limit)]
     nodes = np.concatenate([ids, [s, e]])
     alpha = instance.alpha
     ctx = _Context(
-        dist=instance.dist[np.ix_(nodes, nodes)],
+        dist=instance.metric.matrix(nodes),
         prize=instance.prize[ids],
         demand=instance.demand[ids],
         capacity=capacity,

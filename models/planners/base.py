@@ -14,7 +14,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ..problem import Instance, Plan, violations
+from ..problem import Instance, Plan
+from ..repair import repair_routes
 
 __all__ = ["VIRTUAL_AGENT", "Allocator", "BatchRouter", "Deadline", "Planner", "Router", "feasible_routes"]
 
@@ -86,15 +87,8 @@ class Deadline:
         return time.perf_counter() - self.start
 
 
-def feasible_routes(instance: Instance, routes) -> tuple[tuple[int, ...], ...]:
-    """The routes with every route that breaks a constraint replaced by the empty route.
-
-    The last line of defence behind every planner's "always feasible" promise;
-    a route is also emptied if it repeats a target already flown by an earlier
-    route. Planners should never need it, and tests check they do not.
-    """
-    kept: list[tuple[int, ...]] = []
-    for k, route in enumerate(routes):
-        trial = Plan((*kept, tuple(route), *(() for _ in range(instance.num_uavs - k - 1))))
-        kept.append(tuple(route) if not violations(instance, trial) else ())
-    return tuple(kept)
+#: The last line of defence behind every planner's "always feasible" promise: the one repair,
+#: :func:`models.repair.repair_routes` (a target flown twice is kept on its first route only; a
+#: route that breaks its range or capacity loses targets until it fits). Planners should never
+#: need it, and tests check they do not.
+feasible_routes = repair_routes

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..problem import Instance, Plan
-from .base import Allocator, BatchRouter, Deadline, Router, feasible_routes
+from ..repair import repair_routes
+from .base import Allocator, BatchRouter, Deadline, Router
 
 __all__ = ["AllocateThenRoute"]
 
@@ -56,5 +57,5 @@ class AllocateThenRoute:
                     routes.append(())
                 else:
                     routes.append(self.router.route(instance, k, targets, share, int(route_seeds[k])))
-        # 3. The plan, with every route rechecked in real arithmetic.
-        return Plan(feasible_routes(instance, routes), self.name, deadline.elapsed())
+        # 3. The plan, with every route rechecked in real arithmetic (models.repair).
+        return Plan(repair_routes(instance, routes), self.name, deadline.elapsed())

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..problem import TOLERANCE, Instance, route_length
+from ..problem import Instance
+from ..repair import repair_route
 from .base import Deadline
 
 __all__ = ["ORToolsRouter"]
@@ -103,7 +104,7 @@ class ORToolsRouter:
         if solution is None:
             return ()
         # 3. The route, rechecked in real arithmetic.
-        return _repair(instance, uav, _read_route(routing, manager, solution, targets))
+        return repair_route(instance, uav, _read_route(routing, manager, solution, targets))
 
     def _search_parameters(self, time_limit: float):
         """Path-cheapest-arc start, the metaheuristic, and moves that swap visited for unvisited targets."""
@@ -128,7 +129,7 @@ def _add_constraints(routing, manager, instance: Instance, uav: int, targets: np
     """Arc costs, disjunctions (optional visits), range and capacity dimensions."""
     m = targets.size
     nodes = [*targets, instance.start_node(uav), instance.end_node(uav)]
-    length = np.ceil(instance.dist[np.ix_(nodes, nodes)] * scale).astype(np.int64)  # [m + 2, m + 2]
+    length = np.ceil(instance.metric.matrix(nodes) * scale).astype(np.int64)  # [m + 2, m + 2]
     length[m, m + 1] = 0  # the empty route stays on the ground (route_length = 0)
     range_int = math.floor(instance.range[uav] * scale)
     arc = routing.RegisterTransitMatrix(length.tolist())
@@ -170,28 +171,4 @@ def _read_route(routing, manager, solution, targets: np.ndarray) -> tuple[int, .
     while not routing.IsEnd(index):
         route.append(int(targets[manager.IndexToNode(index)]))
         index = solution.Value(routing.NextVar(index))
-    return tuple(route)
-
-
-def _repair(instance: Instance, uav: int, route: tuple[int, ...]) -> tuple[int, ...]:
-    """Drop targets until the route meets range and capacity in real arithmetic.
-
-    Integer rounding makes this a no-op in practice; when it is not, the target
-    with the most length (or load) saved per unit of prize goes first. Removing
-    a target never lengthens a Euclidean route, so this ends, at worst at ``()``.
-    """
-    route = list(route)
-    while route:
-        over_range = route_length(instance, uav, route) > instance.range[uav] + TOLERANCE
-        over_load = instance.demand[route].sum() > instance.capacity[uav] + TOLERANCE
-        if not (over_range or over_load):
-            break
-        saved = [
-            route_length(instance, uav, route) - route_length(instance, uav, route[:i] + route[i + 1 :])
-            if over_range
-            else instance.demand[target]
-            for i, target in enumerate(route)
-        ]
-        worth = np.array(saved) / (instance.prize[route] + TOLERANCE)
-        del route[int(np.argmax(worth))]
     return tuple(route)

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..problem import TOLERANCE, Instance, Plan, route_length, violations
+from ..problem import Instance, Plan
+from ..repair import repair_routes
 from .base import Deadline
 
 __all__ = ["PyVRPPlanner"]
@@ -91,7 +92,7 @@ class PyVRPPlanner:
         ``initial``, when given, is PyVRP's warm start (its ``initial_solution``) instead
         of a random solution improved by one exhaustive local search; its routes should be
         feasible, and the result is then never worse in PyVRP's integer cost.
-        Falls back to dropping targets (and, at worst, to the empty plan) if PyVRP's
+        Falls back to dropping targets (:func:`models.repair.repair_routes`) if PyVRP's
         best solution is infeasible in real arithmetic, which the conservative
         rounding should rule out.
         """
@@ -117,8 +118,7 @@ class PyVRPPlanner:
         routes = [()] * instance.num_uavs
         for route in result.best.routes():
             routes[route.vehicle_type()] = tuple(activity.idx for activity in route if activity.is_client())
-        plan = _repair(instance, Plan(tuple(routes)))
-        return Plan(plan.routes, self.name, deadline.elapsed())
+        return Plan(repair_routes(instance, routes), self.name, deadline.elapsed())
 
     # -- model building ----------------------------------------------------------
     def _problem_data(self, instance: Instance, pyvrp):
@@ -127,11 +127,11 @@ class PyVRPPlanner:
         bases, base_of = np.unique(np.concatenate([instance.start, instance.end]), axis=0, return_inverse=True)
         base_of = base_of.reshape(-1)  # [2K]: depot of each start base, then of each end base
         xy = np.concatenate([bases, instance.xy])  # [num_bases + N, 2]
-        # Distances from instance.dist (straight lines, or e.g. around no-fly zones): each base is
+        # Distances from instance.metric (straight lines, or e.g. around no-fly zones): each base is
         # the first start/end node at its place, then the targets.
         first_node = n + np.unique(base_of, return_index=True)[1]  # [num_bases]
         nodes = np.concatenate([first_node, np.arange(n)])
-        dist = np.ceil(instance.dist[np.ix_(nodes, nodes)] * s)
+        dist = np.ceil(instance.metric.matrix(nodes) * s)
         if dist.max(initial=0) > _MAX_DISTANCE:
             raise ValueError("distance_scale is too large for this instance's distances.")
         dist = dist.astype(np.int64)
@@ -191,25 +191,3 @@ def _prize_weight(instance: Instance, scale: float) -> float:
         weight = 1.0
     total = float(instance.prize.sum()) * scale
     return min(weight, _MAX_TOTAL_PRIZE / total) if total > 0 else weight
-
-
-def _repair(instance: Instance, plan: Plan) -> Plan:
-    """Drop targets from routes that break their range or capacity until the plan is feasible.
-
-    The target whose removal saves the most length per unit of prize lost goes
-    first; should anything else be wrong, the empty plan is returned.
-    """
-    routes = []
-    for k, route in enumerate(plan.routes):
-        route = list(route)
-        while route and (
-            route_length(instance, k, route) > instance.range[k] + TOLERANCE
-            or instance.demand[route].sum() > instance.capacity[k] + TOLERANCE
-        ):
-            nodes = np.array([instance.start_node(k), *route, instance.end_node(k)])
-            d = instance.dist
-            saving = d[nodes[:-2], nodes[1:-1]] + d[nodes[1:-1], nodes[2:]] - d[nodes[:-2], nodes[2:]]
-            route.pop(int(np.argmax(saving / (instance.prize[route] + 1e-12))))
-        routes.append(tuple(route))
-    repaired = Plan(tuple(routes))
-    return Plan.empty(instance) if violations(instance, repaired) else repaired

@@ -2,8 +2,9 @@
 
 The decomposition planner (:mod:`models.planners.decompose`) never builds the
 (N + 2K) x (N + 2K) distance matrix of a large mission. It keeps the plan as a
-:class:`PlanState` (per-UAV route, length and load, computed from coordinates) and
-solves small sub-instances instead:
+:class:`PlanState` (per-UAV route, length and load; lengths from ``instance.metric``)
+and solves small sub-instances instead, each on the mission's metric restricted to its
+nodes (:meth:`models.metric.Metric.subset`):
 
 * every UAV has an *anchor*, the barycentre of its route's targets (or, before it
   flies anything, of its sweep sector, :func:`sweep_anchors`);
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..problem import TOLERANCE, Instance, Plan
+from ..problem import TOLERANCE, Instance, Plan, route_length
 
 __all__ = ["PlanState", "SubProblem", "group_uavs", "sub_problems", "sweep_anchors"]
 
@@ -46,30 +47,18 @@ class SubProblem:
 class PlanState:
     """A plan of a whole mission with every term of Eq. (1) kept per UAV.
 
-    The lengths are summed exactly as :func:`models.problem.route_length` sums
-    them, so :meth:`objective` equals ``evaluate(instance, plan).objective``
-    without the dense distance matrix.
+    The lengths are :func:`models.problem.route_length`'s, so :meth:`objective`
+    equals ``evaluate(instance, plan).objective``, without the dense distance matrix.
     """
 
     def __init__(self, instance: Instance, plan: Plan) -> None:
         self.instance = instance
         self.routes = [tuple(route) for route in plan.routes]
-        self.length = np.array([self._length(k, r) for k, r in enumerate(self.routes)])
+        self.length = np.array([route_length(instance, k, r) for k, r in enumerate(self.routes)])
         self.load = np.array([instance.demand[list(r)].sum() for r in self.routes])
         self.served = np.zeros(instance.num_targets, dtype=bool)
         for route in self.routes:
             self.served[list(route)] = True
-
-    def _length(self, k: int, route) -> float:
-        """Start base -> targets -> end base, 0 for the empty route (as ``route_length``)."""
-        if not route:
-            return 0.0
-        ins = self.instance
-        if getattr(ins, "dist_matrix", None) is not None:  # a given metric: its matrix is there anyway
-            nodes = [ins.start_node(k), *route, ins.end_node(k)]
-            return float(ins.dist[nodes[:-1], nodes[1:]].sum())
-        points = np.concatenate([ins.start[k][None], ins.xy[list(route)], ins.end[k][None]])
-        return float(np.sqrt(((points[1:] - points[:-1]) ** 2).sum(-1)).sum())
 
     def objective(self, length=None, load=None, served=None) -> float:
         """J = served prize - alpha * distance - beta * Psi (Eq. (1)), optionally for changed terms."""
@@ -93,7 +82,7 @@ class PlanState:
             if served[list(route)].any() or len(set(route)) != len(route):
                 return False  # a target twice: never accept
             served[list(route)] = True
-            length[k], load[k] = self._length(k, route), ins.demand[list(route)].sum()
+            length[k], load[k] = route_length(ins, k, route), ins.demand[list(route)].sum()
             if length[k] > ins.range[k] + TOLERANCE or load[k] > ins.capacity[k] + TOLERANCE:
                 return False
         if self.objective(length, load, served) < self.objective():
@@ -180,13 +169,14 @@ def sub_problems(state: PlanState, anchors: np.ndarray, groups, max_targets: int
 
 
 def _sub_problem(state: PlanState, group: np.ndarray, targets: np.ndarray) -> SubProblem:
-    """The sub-instance of ``group`` over ``targets`` (mission indices), warm start included."""
+    """The sub-instance of ``group`` over ``targets`` (mission indices), warm start included.
+
+    Its nodes (targets, start bases, end bases) are the mission's ``nodes`` below, so its metric
+    is the mission's restricted to them (straight lines: the same coordinates).
+    """
     ins = state.instance
     local = {int(i): j for j, i in enumerate(targets)}
-    changes = {}
-    if getattr(ins, "dist_matrix", None) is not None:
-        nodes = np.r_[targets, ins.num_targets + group, ins.num_targets + ins.num_uavs + group]
-        changes["dist_matrix"] = ins.dist[np.ix_(nodes, nodes)]
+    nodes = np.r_[targets, ins.num_targets + group, ins.num_targets + ins.num_uavs + group]
     sub = Instance(
         depot=ins.depot,
         xy=ins.xy[targets],
@@ -199,7 +189,7 @@ def _sub_problem(state: PlanState, group: np.ndarray, targets: np.ndarray) -> Su
         alpha=ins.alpha,
         beta=ins.beta,
         name=f"{ins.name}/uavs-{'-'.join(map(str, group))}",
-        **changes,
+        metric=ins.metric.subset(nodes),
     )
     initial = Plan(tuple(tuple(local[i] for i in state.routes[k]) for k in group))
     return SubProblem(sub, targets, group, initial)
