@@ -20,9 +20,10 @@ after every move. For each unserved target (highest prize per demand first) the
 best move over the routes that pass near it is made. The search is
 deterministic: the same plan in, the same plan out.
 
-Lengths are leg sums over the instance's nodes: from the coordinates, or from
-``dist_matrix`` where one is given, as :func:`models.problem.route_length` sums
-them; no N x N matrix is built.
+Lengths are leg sums asked of the instance's metric (:mod:`models.metric`) for the
+legs in question, as :func:`models.problem.route_length` sums them; no N x N matrix
+is built. The k-d tree that finds the routes near a target uses the coordinates
+(a straight line is never longer than a detour around a zone).
 """
 
 from __future__ import annotations
@@ -84,11 +85,8 @@ class _Routes:
         return np.array([self.ins.start_node(k), *route, self.ins.end_node(k)], dtype=int)
 
     def _between(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Leg lengths between node arrays ``a`` and ``b`` (elementwise, same shape)."""
-        if self.ins.dist_matrix is not None:
-            return self.ins.dist_matrix[a, b]
-        points = self.ins.points
-        return np.sqrt(((points[a] - points[b]) ** 2).sum(-1))
+        """Leg lengths between node arrays ``a`` and ``b`` (elementwise, same shape), from the instance's metric."""
+        return self.ins.metric.pairs(a, b)
 
     def _legs(self, k: int, route: Sequence[int]) -> np.ndarray:
         """The route's legs; none for the empty route (it flies nothing)."""
