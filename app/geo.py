@@ -128,9 +128,9 @@ def fit_routes(
     d(prev, next), all of a route's legs measured in one call), until it fits: the planners' own
     repair, :func:`models.repair.drop_until_feasible`, on these legs.
     """
-    fitted = []
-    for k, route in enumerate(routes):
-        route = [int(i) for i in route]
+    fitted: list[tuple[int, ...]] = []
+    for k, given in enumerate(routes):
+        route = [int(i) for i in given]
         if not route:
             fitted.append(())
             continue

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["EuclideanMetric", "MatrixMetric", "Metric"]
 
@@ -35,23 +36,23 @@ class Metric(Protocol):
     def size(self) -> int:
         """The number of nodes."""
 
-    def pairs(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    def pairs(self, a: ArrayLike, b: ArrayLike) -> np.ndarray:
         """Length from node ``a[i]`` to node ``b[i]``; integer arrays broadcast together -> float array."""
 
-    def matrix(self, nodes: np.ndarray) -> np.ndarray:
+    def matrix(self, nodes: ArrayLike) -> np.ndarray:
         """The (m, m) matrix ``d(nodes[i], nodes[j])`` over m node indices."""
 
-    def subset(self, nodes: np.ndarray) -> Metric:
+    def subset(self, nodes: ArrayLike) -> Metric:
         """The metric over ``nodes`` only: its node i is node ``nodes[i]`` of this one."""
 
 
 class _SquareFromPairs:
     """:meth:`Metric.matrix` from :meth:`Metric.pairs`: one broadcast call over rows x columns."""
 
-    def pairs(self, a, b) -> np.ndarray:
+    def pairs(self, a: ArrayLike, b: ArrayLike) -> np.ndarray:
         raise NotImplementedError
 
-    def matrix(self, nodes) -> np.ndarray:
+    def matrix(self, nodes: ArrayLike) -> np.ndarray:
         """The lengths between every two of ``nodes``, (m, m): ``pairs(nodes[:, None], nodes[None, :])``."""
         nodes = np.asarray(nodes, dtype=int).reshape(-1)
         return self.pairs(nodes[:, None], nodes[None, :])
@@ -83,12 +84,12 @@ class EuclideanMetric(_SquareFromPairs):
         """The number of nodes."""
         return len(self.points)
 
-    def pairs(self, a, b) -> np.ndarray:
+    def pairs(self, a: ArrayLike, b: ArrayLike) -> np.ndarray:
         """Straight-line length from node ``a[i]`` to node ``b[i]`` (broadcast)."""
         diff = self.points[np.asarray(a, dtype=int)] - self.points[np.asarray(b, dtype=int)]  # [..., 2]
         return np.sqrt((diff**2).sum(-1))
 
-    def subset(self, nodes) -> EuclideanMetric:
+    def subset(self, nodes: ArrayLike) -> EuclideanMetric:
         """Straight lines between the points of ``nodes``."""
         return EuclideanMetric(self.points[np.asarray(nodes, dtype=int).reshape(-1)])
 
@@ -114,16 +115,16 @@ class MatrixMetric(_SquareFromPairs):
         """The number of nodes."""
         return len(self.array)
 
-    def pairs(self, a, b) -> np.ndarray:
+    def pairs(self, a: ArrayLike, b: ArrayLike) -> np.ndarray:
         """``array[a[i], b[i]]`` (broadcast)."""
         return self.array[np.asarray(a, dtype=int), np.asarray(b, dtype=int)]
 
-    def subset(self, nodes) -> MatrixMetric:
+    def subset(self, nodes: ArrayLike) -> MatrixMetric:
         """The matrix over ``nodes`` only."""
         return MatrixMetric(self.matrix(nodes))
 
 
-def _distance_matrix(value) -> np.ndarray:
+def _distance_matrix(value: ArrayLike) -> np.ndarray:
     """``value`` as a read-only float matrix, checked square, finite and >= 0."""
     array = np.asarray(value, dtype=float)
     if array.ndim != 2 or array.shape[0] != array.shape[1]:
