@@ -248,15 +248,17 @@ def _cmd_curves(args) -> None:
 def _cmd_train(args) -> None:
     config = args.config or f"configs/{args.model}.json"
     out = args.out or f"out/{args.model}_run"
+    command = f"uavplan train {args.model} --config {config} --out {out}"  # kept for the manifest
     if args.model == "cact":
         from models.neural.cact import train_cact
         from models.neural.cact_config import load_cact_config
 
-        result = train_cact(load_cact_config(config), out, resume=not args.no_resume, progress=True)
+        result = train_cact(load_cact_config(config), out, resume=not args.no_resume, command=command)
     else:
-        from models.neural import load_config, train_router
+        from models.neural.config import load_config
+        from models.neural.train import train_router
 
-        result = train_router(load_config(config), out, resume=not args.no_resume, progress=True)
+        result = train_router(load_config(config), out, resume=not args.no_resume, command=command)
     print(f"{out}: step {result.step}, best validation reward {result.best_val:.4f}, {result.wall_s:.0f} s")
 
 
@@ -283,7 +285,7 @@ def _cmd_export(args) -> None:
     which = "latest" if args.latest else "best"
     run = args.run or f"out/{args.model}_run"
     if args.model == "router":
-        from models.neural import export_weights
+        from models.neural.train import export_weights
 
         weights = args.weights or "weights/router.pt"
         manifest = export_weights(run, weights, which)
@@ -503,7 +505,9 @@ def _parser() -> argparse.ArgumentParser:
         "train", help="train a learned model (router: Transformer routing policy, POMO; cact: allocator, C-ACT)"
     )
     p.add_argument("model", choices=("router", "cact"), help="which model to train")
-    p.add_argument("--config", default=None, help="training config JSON (default configs/<model>.json)")
+    p.add_argument(
+        "--config", default=None, help="training config JSON, may extend another (default configs/<model>.json)"
+    )
     p.add_argument("--out", default=None, help="run folder: checkpoints, log.csv (default out/<model>_run)")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if the run folder has a checkpoint")
     p.set_defaults(func=_cmd_train)

@@ -473,3 +473,43 @@ def live_workers(session: Session, stale_s: float) -> int:
     """Workers whose last heartbeat is younger than ``stale_s`` seconds."""
     since = time.time() - stale_s
     return session.scalar(select(func.count()).select_from(WorkerBeat).where(WorkerBeat.heartbeat_at >= since)) or 0
+
+
+# Training runs
+def training_run_of_job(session: Session, job_id: int) -> TrainingRun:
+    """The training run a ``train`` job runs."""
+    return session.get(TrainingRun, session.get(Job, job_id).training_run_id)
+
+
+def start_training_run(session: Session, job_id: int, *, pin_router: bool = False) -> tuple[int, dict]:
+    """Mark the training run of job ``job_id`` running (step 0) and return its id and options; commits.
+
+    With ``pin_router`` (a C-ACT run) the run's options get, at its first start, the active router
+    version (``router_version_id``, ``router_weights``; None when there is none or its file is
+    missing), so that a job taken up again resumes from the same router.
+    """
+    run = training_run_of_job(session, job_id)
+    options = dict(run.config)
+    if pin_router and "router_weights" not in options:
+        router = active_model(session, "router")
+        usable = router is not None and Path(router.path).is_file()
+        options["router_version_id"] = router.id if usable else None
+        options["router_weights"] = router.path if usable else None
+        run.config = options
+    run_id, run.status, run.progress = run.id, "running", {"step": 0, "steps": options["steps"]}
+    session.commit()
+    return run_id, options
+
+
+def set_training_progress(session: Session, run_id: int, progress: dict) -> None:
+    """Write the progress of training run ``run_id`` while it is running; commits."""
+    session.execute(
+        update(TrainingRun).where(TrainingRun.id == run_id, TrainingRun.status == "running").values(progress=progress)
+    )
+    session.commit()
+
+
+def active_weights(session: Session, kind: str) -> tuple[int | None, Path | None]:
+    """The id and weights file of the active version of ``kind``, or (None, None)."""
+    version = active_model(session, kind)
+    return (version.id, Path(version.path)) if version is not None else (None, None)

@@ -1,7 +1,11 @@
 """Training jobs of the workers: train the router (POMO) or the allocator (C-ACT), score the new
 weights and the active version's on the same fixed validation set, register the new version, and
 activate it only if it scores at least as well. Imported only by workers; the one service module
-that reaches torch.
+that reaches torch. Every database read and write goes through :mod:`app.crud`.
+
+A run is one function per model kind (:func:`_train_router`, :func:`_train_allocator`: the
+training framework of :mod:`models.neural.training` through the kind's trainer, then the export)
+between what both share: starting the run, copying its progress, and registering its version.
 """
 
 from __future__ import annotations
@@ -9,14 +13,13 @@ from __future__ import annotations
 import dataclasses
 import logging
 import threading
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
 
-from sqlalchemy import select, update
 from sqlalchemy.exc import OperationalError
 
 from . import crud
-from .tables import Job, ModelVersion, TrainingRun
 
 __all__ = ["cact_run_config", "run_training", "score_allocator", "score_weights"]
 
@@ -29,6 +32,9 @@ _REGISTER_ATTEMPTS = 5
 #: Seconds between copies of the step count from log.csv into the training run.
 PROGRESS_EVERY_S = 1.0
 
+#: How a run's weights are scored now: the validation set's key and a scorer of a weights file.
+Scoring = Callable[[object], tuple[str, Callable[[Path], float]]]
+
 
 def score_weights(weights: Path, config) -> float:
     """Mean greedy reward of ``weights`` on the fixed validation set of ``config``.
@@ -37,8 +43,9 @@ def score_weights(weights: Path, config) -> float:
     ``val_seed``), so the score of a freshly trained ``best`` checkpoint equals the run's best
     validation reward, and any two weights files are compared on the very same sub-problems.
     """
-    from models.neural import load_weights
-    from models.neural.train import evaluate_greedy, resolve_device
+    from models.neural.checkpoint import load_weights
+    from models.neural.device import resolve_device
+    from models.neural.train import evaluate_greedy
 
     device = resolve_device(config.device)
     return evaluate_greedy(load_weights(weights, device), _validation_batch(config, str(device)))
@@ -61,10 +68,10 @@ def score_allocator(allocator_weights: Path, router_weights: Path, config) -> fl
     drawn from ``val_seed``), so any two allocators scored with the same router are compared on
     the very same missions and routing.
     """
-    from models.neural import load_weights
     from models.neural.allocator import load_allocator_weights
     from models.neural.cact import validate
-    from models.neural.train import resolve_device
+    from models.neural.checkpoint import load_weights
+    from models.neural.device import resolve_device
 
     device = resolve_device(config.device)
     missions = _validation_missions(config.data, config.val_size, config.val_seed)
@@ -99,25 +106,35 @@ def cact_run_config(base, *, steps: int, batch_size: int, router_weights: str | 
     )
 
 
+@dataclasses.dataclass(frozen=True)
+class _Trained:
+    """A finished run's weights file, to register as a version of ``kind``."""
+
+    kind: str
+    weights: Path
+    progress: dict
+    scoring: Scoring
+
+
 def run_training(worker, claim) -> None:
     """Run the training run of ``claim``'s job to the end (called by :class:`app.worker.Worker`)."""
+    # 1. The run's options; it is running from now on (a C-ACT run pins the active router first).
     with worker.sessions() as session:
-        model = session.get(TrainingRun, session.get(Job, claim.job_id).training_run_id).model
-    if model == "c-act":
-        _train_allocator(worker, claim)
-    else:
-        _train_router(worker, claim)
+        allocator = crud.training_run_of_job(session, claim.job_id).model == "c-act"
+        run_id, options = crud.start_training_run(session, claim.job_id, pin_router=allocator)
+    # 2. Train and export; a job taken up again after a dead worker resumes from the run's latest checkpoint.
+    out_dir = worker.settings.weights_dir / "runs" / f"run-{run_id}"
+    trained = (_train_allocator if allocator else _train_router)(worker, run_id, options, out_dir)
+    # 3. Score and register (activate if at least as good as the active version).
+    _register(worker, claim, run_id, trained)
 
 
-def _train_router(worker, claim) -> None:
-    from models.neural import export_weights, load_config, train_router
+def _train_router(worker, run_id: int, options: dict, out_dir: Path) -> _Trained:
+    """POMO from the service's router config; the best checkpoint becomes ``router-run<id>.pt``,
+    scored on the config's validation sub-problems."""
+    from models.neural.config import load_config
+    from models.neural.train import export_weights, train_router
 
-    # 1. The run's options; it is running from now on.
-    with worker.sessions() as session, session.begin():
-        job = session.get(Job, claim.job_id)
-        run = session.get(TrainingRun, job.training_run_id)
-        run_id, options = run.id, dict(run.config)
-        run.status, run.progress = "running", {"step": 0, "steps": options["steps"]}
     settings = worker.settings
     config = dataclasses.replace(
         load_config(settings.train_config),
@@ -125,30 +142,69 @@ def _train_router(worker, claim) -> None:
         batch_size=options["batch_size"],
         device=settings.device,
     )
-    # 2. Train; a job taken up again after a dead worker resumes from the run's latest checkpoint.
-    out_dir = settings.weights_dir / "runs" / f"run-{run_id}"
-    result = _train_watched(
-        worker, run_id, out_dir, options["steps"], lambda: train_router(config, out_dir, resume=True, progress=False)
-    )
-    # 3. The best checkpoint becomes this run's weights file, scored on the config's validation set.
+    result = _train_watched(worker, run_id, out_dir, options["steps"],
+                            lambda: train_router(config, out_dir, resume=True, progress=False))  # fmt: skip
     weights = settings.weights_dir / f"router-run{run_id}.pt"
     export_weights(out_dir, weights)
-    trained = crud.TrainedVersion(
-        name=f"router-run{run_id}",
-        path=str(weights),
-        sha256=crud.file_sha256(weights),
-        val_set=crud.validation_set_key(config.to_dict()),
-        val_reward=score_weights(weights, config),
+
+    def scoring(worker) -> tuple[str, Callable[[Path], float]]:
+        return crud.validation_set_key(config.to_dict()), lambda file: score_weights(file, config)
+
+    return _Trained("router", weights, _progress(result, options), scoring)
+
+
+def _train_allocator(worker, run_id: int, options: dict, out_dir: Path) -> _Trained:
+    """C-ACT (Phases 0, II and III) from the run's pinned router; the best checkpoint's allocator becomes
+    ``allocator-run<id>.pt`` (its Phase III router kept beside it), scored with the router missions
+    plan with: the active router version's, the run's own where none is active."""
+    from models.neural.cact import export_cact, train_cact
+    from models.neural.cact_config import load_cact_config
+
+    settings = worker.settings
+    config = cact_run_config(
+        load_cact_config(settings.cact_config),
+        steps=options["steps"],
+        batch_size=options["batch_size"],
+        router_weights=options["router_weights"],
+        device=settings.device,
     )
-    progress = {"step": result.step, "steps": options["steps"], "best_val": result.best_val}
-    # 4. Score the active version on the same set, then register (and maybe activate) in one
-    #    transaction; should another run have switched the active version meanwhile, score that one.
+    result = _train_watched(worker, run_id, out_dir, options["steps"],
+                            lambda: train_cact(config, out_dir, resume=True, progress=False))  # fmt: skip
+    weights = settings.weights_dir / f"allocator-run{run_id}.pt"
+    own_router = settings.weights_dir / f"allocator-run{run_id}.router.pt"
+    export_cact(out_dir, weights, own_router)
+
+    def scoring(worker) -> tuple[str, Callable[[Path], float]]:
+        router = _active(worker, "router")[1]
+        if router is None or not router.is_file():
+            router = own_router
+        key = crud.allocator_validation_set_key(config.to_dict(), crud.file_sha256(router))
+        return key, lambda file: score_allocator(file, router, config)
+
+    return _Trained("allocator", weights, _progress(result, options), scoring)
+
+
+def _progress(result, options: dict) -> dict:
+    return {"step": result.step, "steps": options["steps"], "best_val": result.best_val}
+
+
+def _register(worker, claim, run_id: int, trained: _Trained) -> None:
+    """Score the run's weights and the active version's on the same validation set, then register (and
+    maybe activate) in one transaction; should another run have switched the active version (or the
+    router an allocator is scored with) meanwhile, score again against the new one."""
+    scores: dict[str, float] = {}
+    name, digest = trained.weights.stem, crud.file_sha256(trained.weights)
     for _ in range(_REGISTER_ATTEMPTS):
-        baseline_id, baseline_path = _active(worker, "router")
-        baseline_reward = _score_or_none(score_weights, baseline_path, config) if baseline_path else None
-        if _finish(worker, claim, run_id, trained, baseline_id, baseline_reward, progress) != "stale":
+        val_set, score = trained.scoring(worker)
+        if val_set not in scores:
+            scores[val_set] = score(trained.weights)
+        baseline_id, baseline_path = _active(worker, trained.kind)
+        baseline_reward = _score_or_none(score, baseline_path) if baseline_path else None
+        version = crud.TrainedVersion(name=name, path=str(trained.weights), sha256=digest, val_set=val_set,
+                                      val_reward=scores[val_set], kind=trained.kind)  # fmt: skip
+        if _finish(worker, claim, run_id, version, baseline_id, baseline_reward, trained.progress) != "stale":
             return
-    raise RuntimeError("the active router version kept changing; the run's version was not registered")
+    raise RuntimeError(f"the active {trained.kind} version kept changing; the run's version was not registered")
 
 
 def _finish(worker, claim, run_id, trained, baseline_id, baseline_reward, progress) -> str:
@@ -168,70 +224,6 @@ def _finish(worker, claim, run_id, trained, baseline_id, baseline_reward, progre
     return outcome
 
 
-def _train_allocator(worker, claim) -> None:
-    """C-ACT (Phases II and III) from the active router; the allocator becomes an ``allocator`` version."""
-    from models.neural.cact import export_cact, train_cact
-    from models.neural.cact_config import load_cact_config
-
-    settings = worker.settings
-    # 1. The run's options, and the router it starts from: the active router version's file, fixed in
-    #    the run's config at its first start (a job taken up again resumes from the same router).
-    with worker.sessions() as session, session.begin():
-        job = session.get(Job, claim.job_id)
-        run = session.get(TrainingRun, job.training_run_id)
-        options = dict(run.config)
-        if "router_weights" not in options:
-            router = crud.active_model(session, "router")
-            usable = router is not None and Path(router.path).is_file()
-            options["router_version_id"] = router.id if usable else None
-            options["router_weights"] = router.path if usable else None
-            run.config = options
-        run_id = run.id
-        run.status, run.progress = "running", {"step": 0, "steps": options["steps"]}
-    config = cact_run_config(
-        load_cact_config(settings.cact_config),
-        steps=options["steps"],
-        batch_size=options["batch_size"],
-        router_weights=options["router_weights"],
-        device=settings.device,
-    )
-    # 2. Train; a job taken up again after a dead worker resumes from the run's latest checkpoint.
-    out_dir = settings.weights_dir / "runs" / f"run-{run_id}"
-    result = _train_watched(
-        worker, run_id, out_dir, config.steps, lambda: train_cact(config, out_dir, resume=True, progress=False)
-    )
-    # 3. The best checkpoint's allocator becomes this run's weights file; its Phase III router is kept beside it.
-    weights = settings.weights_dir / f"allocator-run{run_id}.pt"
-    own_router = settings.weights_dir / f"allocator-run{run_id}.router.pt"
-    export_cact(out_dir, weights, own_router)
-    name, digest = f"allocator-run{run_id}", crud.file_sha256(weights)
-    progress = {"step": result.step, "steps": options["steps"], "best_val": result.best_val}
-    # 4. Score the new and the active allocator with the same router (the active router version's, the
-    #    one missions plan with; the run's own where none is active) on the same missions, then register
-    #    in one transaction; should another run have switched the active allocator meanwhile, score that one.
-    scores: dict[str, float] = {}
-    for _ in range(_REGISTER_ATTEMPTS):
-        router_path = _active(worker, "router")[1]
-        if router_path is None or not router_path.is_file():
-            router_path = own_router
-        router_sha = crud.file_sha256(router_path)
-        if router_sha not in scores:
-            scores[router_sha] = score_allocator(weights, router_path, config)
-        baseline_id, baseline_path = _active(worker, "allocator")
-        baseline_reward = _score_or_none(score_allocator, baseline_path, router_path, config) if baseline_path else None
-        trained = crud.TrainedVersion(
-            name=name,
-            path=str(weights),
-            sha256=digest,
-            val_set=crud.allocator_validation_set_key(config.to_dict(), router_sha),
-            val_reward=scores[router_sha],
-            kind="allocator",
-        )
-        if _finish(worker, claim, run_id, trained, baseline_id, baseline_reward, progress) != "stale":
-            return
-    raise RuntimeError("the active allocator version kept changing; the run's version was not registered")
-
-
 def _train_watched(worker, run_id: int, out_dir: Path, steps: int, train):
     """``train()``, copying its progress from ``out_dir/log.csv`` into the training run meanwhile."""
     stop = threading.Event()
@@ -247,16 +239,13 @@ def _train_watched(worker, run_id: int, out_dir: Path, steps: int, train):
 def _active(worker, kind: str) -> tuple[int | None, Path | None]:
     """The id and weights file of the active version of ``kind``, or (None, None)."""
     with worker.sessions() as session:
-        row = session.execute(
-            select(ModelVersion.id, ModelVersion.path).where(ModelVersion.kind == kind, ModelVersion.active.is_(True))
-        ).first()
-    return (row.id, Path(row.path)) if row is not None else (None, None)
+        return crud.active_weights(session, kind)
 
 
-def _score_or_none(score, weights: Path, *args) -> float | None:
-    """``score(weights, *args)`` of the active version's weights; None when they cannot be read here."""
+def _score_or_none(score: Callable[[Path], float], weights: Path) -> float | None:
+    """``score(weights)`` of the active version's weights; None when they cannot be read here."""
     try:
-        return score(weights, *args)
+        return score(weights)
     except (OSError, ValueError, RuntimeError, KeyError) as exc:
         log.warning("cannot score the active weights %s (%s); the new version replaces them", weights, exc)
         return None
@@ -273,11 +262,7 @@ def _watch_progress(worker, run_id: int, out_dir: Path, steps: int, stop: thread
         if step is None:
             continue
         try:
-            with worker.sessions() as session, session.begin():
-                session.execute(
-                    update(TrainingRun)
-                    .where(TrainingRun.id == run_id, TrainingRun.status == "running")
-                    .values(progress={"step": step, "steps": steps})
-                )
+            with worker.sessions() as session:
+                crud.set_training_progress(session, run_id, {"step": step, "steps": steps})
         except OperationalError:
             log.warning("progress of training run %s not written; retrying", run_id)

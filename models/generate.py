@@ -12,49 +12,92 @@ so it does not depend on how many instances the set holds.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from .problem import Instance
 
-__all__ = ["DISTRIBUTIONS", "PAPER_SEED", "GeneratorConfig", "generate", "generate_set"]
+__all__ = [
+    "DISTRIBUTIONS",
+    "PAPER_SEED",
+    "GeneratorConfig",
+    "TargetDistribution",
+    "check_range",
+    "generate",
+    "generate_set",
+]
 
 #: The paper's test seed (Section 5.1).
 PAPER_SEED = 2026
 DISTRIBUTIONS = ("uniform", "clustered")
 
 
-@dataclass(frozen=True)
-class GeneratorConfig:
-    """Parameters of the instance distribution (defaults: the paper's Section 5.1)."""
+def check_range(name: str, pair: tuple[float, float], low: float = 0.0) -> tuple[float, float]:
+    """``pair`` as a float range ``low <= lo <= hi`` (both finite); ``ValueError`` naming ``name`` otherwise."""
+    lo, hi = (float(v) for v in pair)
+    if not (math.isfinite(lo) and math.isfinite(hi) and low <= lo <= hi):
+        raise ValueError(f"{name} must be a range {low} <= low <= high.")
+    return lo, hi
 
-    num_targets: int = 100
-    num_uavs: int = 6
+
+@dataclass(frozen=True)
+class TargetDistribution:
+    """What targets and UAVs look like (defaults: the paper's Section 5.1), whatever their numbers.
+
+    Shared by one instance's generator (:class:`GeneratorConfig`) and the C-ACT training missions
+    (:class:`models.neural.cact_config.MissionConfig`, which draws N and K per mission).
+
+    Parameters
+    ----------
+    distribution
+        ``uniform`` targets in the unit square, or ``clustered`` (Gaussian neighbourhoods).
+    demand, prize, capacity, range
+        Uniform ranges of q_i, p_i, Q_k and L_k.
+    alpha, beta
+        Weights of distance and balance in J (Eq. (1)).
+    """
+
     distribution: str = "uniform"
     demand: tuple[float, float] = (0.05, 0.15)
     prize: tuple[float, float] = (0.5, 1.5)
     capacity: tuple[float, float] = (1.2, 2.4)
     range: tuple[float, float] = (1.5, 2.5)
+    alpha: float = 0.01
+    beta: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.distribution not in DISTRIBUTIONS:
+            raise ValueError(f"distribution must be one of {', '.join(DISTRIBUTIONS)}.")
+        for name in ("demand", "prize", "capacity", "range"):
+            object.__setattr__(self, name, check_range(name, getattr(self, name)))
+        if self.capacity[0] <= 0:
+            raise ValueError("capacity must be positive.")
+        if not all(math.isfinite(v) and v >= 0 for v in (self.alpha, self.beta)):
+            raise ValueError("alpha and beta must be finite and >= 0.")
+
+    def distribution_fields(self) -> dict:
+        """The :class:`TargetDistribution` part of this config, by field name."""
+        return {f.name: getattr(self, f.name) for f in fields(TargetDistribution)}
+
+
+@dataclass(frozen=True)
+class GeneratorConfig(TargetDistribution):
+    """One instance's distribution: N targets, K UAVs, the depot and the clusters (defaults: Section 5.1)."""
+
+    num_targets: int = 100
+    num_uavs: int = 6
     depot: tuple[float, float] = (0.5, 0.5)
     num_clusters: int = 6
     cluster_std: float = 0.07
-    alpha: float = 0.01
-    beta: float = 0.1
 
     def __post_init__(self) -> None:
         if self.num_targets < 0:
             raise ValueError("num_targets must be >= 0.")
         if self.num_uavs < 1:
             raise ValueError("num_uavs must be >= 1.")
-        if self.distribution not in DISTRIBUTIONS:
-            raise ValueError(f"distribution must be one of {', '.join(DISTRIBUTIONS)}.")
-        for name in ("demand", "prize", "capacity", "range"):
-            low, high = getattr(self, name)
-            if not 0 <= low <= high:
-                raise ValueError(f"{name} must be a range 0 <= low <= high.")
-        if self.capacity[0] <= 0:
-            raise ValueError("capacity must be positive.")
+        super().__post_init__()
         if self.num_clusters < 1 or self.cluster_std <= 0:
             raise ValueError("num_clusters must be >= 1 and cluster_std positive.")
 

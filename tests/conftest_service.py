@@ -35,11 +35,11 @@ CACT_SMOKE_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "cact_smok
 
 
 def _one_thread_copy(config: Path) -> Path:
-    raw = json.loads(config.read_text())
+    """An override of ``config`` (``extends`` it by absolute path) with one torch thread."""
     folder = tempfile.mkdtemp(prefix="uavplan-test-")
     atexit.register(shutil.rmtree, folder, True)
     path = Path(folder) / f"{config.stem}_1thread.json"
-    path.write_text(json.dumps({**raw, "num_threads": 1}))
+    path.write_text(json.dumps({"extends": str(config.resolve()), "num_threads": 1}))
     return path
 
 

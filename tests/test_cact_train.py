@@ -17,8 +17,9 @@ from app.cli import main
 from models.neural.alloc_env import AllocEnv, build_alloc_batch
 from models.neural.allocator import AllocatorPolicy, allocation_rollout, load_allocator_weights
 from models.neural.cact import export_cact, train_cact
-from models.neural.cact_config import CactTrainConfig, load_cact_config
+from models.neural.cact_config import CactTrainConfig, Phase, load_cact_config
 from models.neural.checkpoint import load_checkpoint, load_weights, manifest_path
+from models.neural.config import read_config
 from models.problem import Instance
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -28,7 +29,7 @@ SMOKE = CONFIGS / "cact_smoke.json"
 @pytest.mark.parametrize("name", sorted(p.name for p in CONFIGS.glob("cact*.json")))
 def test_config_files_map_one_to_one_onto_the_dataclass(name):
     """Each shipped config loads, keeps 128 / 3 layers / 8 heads and lambda 1.4 -> 1.0, and round-trips."""
-    raw = json.loads((CONFIGS / name).read_text())
+    raw = read_config(CONFIGS / name)
     config = load_cact_config(CONFIGS / name)
     assert config.to_dict() == raw
     assert (config.allocator.d_model, config.allocator.num_layers, config.allocator.num_heads) == (128, 3, 8)
@@ -49,7 +50,7 @@ def test_config_files_map_one_to_one_onto_the_dataclass(name):
 def test_invalid_configs_are_rejected_by_name(defect, change, message):
     """A config with a defect raises ValueError saying what is wrong."""
     with pytest.raises(ValueError, match=message):
-        CactTrainConfig.from_dict(change(json.loads(SMOKE.read_text())))
+        CactTrainConfig.from_dict(change(read_config(SMOKE)))
 
 
 def test_lambda_follows_the_cosine_schedule_then_stays_one():
@@ -124,7 +125,9 @@ def test_two_process_distributed_cact_keeps_both_networks_identical_across_ranks
 def test_phase0_imitation_precedes_phase2_and_lambda_waits_for_it(tmp_path):
     """2 imitation steps (lambda 1), then Phase II anneals from 1.4 as without them; the loss is logged negated."""
     config = replace(load_cact_config(SMOKE), phase0_steps=2)
-    assert [config.phase(s) for s in range(6)] == ["0", "0", "II", "II", "II", "III"]
+    phases = [Phase.IMITATION] * 2 + [Phase.ALLOCATOR] * 3 + [Phase.JOINT]
+    assert [config.phase(s) for s in range(6)] == phases
+    assert all(type(config.phase(s)) is Phase for s in range(6))  # a typed value, not a string
     assert [round(config.lam(s), 12) for s in range(6)] == [1.0, 1.0, 1.4, 1.2, 1.0, 1.0]
     result = train_cact(config, tmp_path / "run", progress=False)
     rows = [r.split(",") for r in (tmp_path / "run" / "log.csv").read_text().splitlines()[1:]]

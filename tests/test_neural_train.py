@@ -15,34 +15,29 @@ import torch
 import torch.multiprocessing as mp
 
 from models.neural import train as train_module
-from models.neural.checkpoint import (
-    export_weights,
-    load_checkpoint,
-    load_weights,
-    manifest_path,
-    read_log,
-    save_checkpoint,
-    save_weights,
-)
-from models.neural.config import PolicyConfig, RouterTrainConfig, load_config
+from models.neural.checkpoint import load_checkpoint, load_weights, manifest_path, save_checkpoint, save_weights
+from models.neural.config import PolicyConfig, RouterTrainConfig, load_config, read_config
 from models.neural.decode import Greedy
 from models.neural.features import build_batch, normalise
 from models.neural.policy import RoutingPolicy
 from models.neural.subproblems import draw_subproblems
-from models.neural.train import size_chunks, train_router
+from models.neural.train import RouterTask, export_weights, size_chunks, train_router
+from models.neural.training.rundir import read_log
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 SMOKE = CONFIGS / "router_smoke.json"
 
 
-@pytest.mark.parametrize("name", ["router.json", "router_finetune.json", "router_smoke.json"])
+@pytest.mark.parametrize("name", sorted(p.name for p in CONFIGS.glob("router*.json")))
 def test_config_files_map_one_to_one_onto_the_dataclass(name):
-    """Each shipped config loads, keeps the paper's architecture (128 / 3 layers / 8 heads) and round-trips."""
-    raw = json.loads((CONFIGS / name).read_text())
+    """Each router config loads, keeps the paper's architecture (128 / 3 layers / 8 heads), N_aug = 8 and
+    lr 1e-4 (1e-5 in the decay runs), and round-trips."""
+    raw = read_config(CONFIGS / name)
     config = load_config(CONFIGS / name)
-    assert config.to_dict() == json.loads(json.dumps(raw))
+    assert config.to_dict() == raw
     assert (config.policy.d_model, config.policy.num_layers, config.policy.num_heads) == (128, 3, 8)
-    assert config.num_augmentations == 8 and config.lr == 1e-4 and config.max_grad_norm == 1.0
+    assert config.num_augmentations == 8 and config.max_grad_norm == 1.0
+    assert config.lr == (1e-5 if "decay" in name else 1e-4)  # the decay runs fine-tune at a tenth
 
 
 @pytest.mark.parametrize(
@@ -58,7 +53,7 @@ def test_config_files_map_one_to_one_onto_the_dataclass(name):
 )
 def test_invalid_configs_are_rejected_by_name(defect, change, message):
     """A config file with a defect raises ValueError saying what is wrong."""
-    raw = json.loads(SMOKE.read_text())
+    raw = read_config(SMOKE)
     with pytest.raises(ValueError, match=message):
         RouterTrainConfig.from_dict(change(raw))
 
@@ -148,10 +143,11 @@ def _greedy_step(config: RouterTrainConfig, monkeypatch) -> tuple[float, dict[st
     """One Eq. (34) step with greedy rollouts: the logged train reward and the gradients."""
     monkeypatch.setattr(train_module, "Sampling", lambda generator: Greedy())
     torch.manual_seed(0)
-    policy = RoutingPolicy(config.policy)
-    optimizer = torch.optim.SGD(policy.parameters(), lr=0.0)
-    logged = train_module._train_step(policy, optimizer, config, 0, 0, torch.device("cpu"))
-    return logged, {name: p.grad.clone() for name, p in policy.named_parameters() if p.grad is not None}
+    task = RouterTask(config)
+    task.build(torch.device("cpu"), fresh=True)
+    task.optimizer = torch.optim.SGD(task.policy.parameters(), lr=0.0)
+    logged = task.step(0, 0, 1)
+    return logged, {name: p.grad.clone() for name, p in task.policy.named_parameters() if p.grad is not None}
 
 
 def _greedy_gradients(config: RouterTrainConfig, monkeypatch) -> dict[str, torch.Tensor]:
@@ -181,9 +177,9 @@ def test_length_weight_shapes_the_training_signal_but_not_the_logged_objective(m
     assert max(float((plain[name] - shaped[name]).abs().max()) for name in plain) > 1e-6
     batch = build_batch([normalise(s) for s in draw_subproblems(config.data, 4, np.random.default_rng(5))])
     result = RoutingPolicy(config.policy)(batch, Greedy())
-    assert torch.equal(train_module._training_reward(result, batch, 1.0), result.reward)
+    assert torch.equal(train_module.training_reward(result, batch, 1.0), result.reward)
     expected = result.prize - 30.0 * batch.alpha * result.length
-    assert torch.allclose(train_module._training_reward(result, batch, 30.0), expected)
+    assert torch.allclose(train_module.training_reward(result, batch, 30.0), expected)
     assert bool((result.length > 0).any()) and bool((expected < result.reward).any())
 
 

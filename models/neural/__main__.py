@@ -11,10 +11,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .checkpoint import export_weights
 from .config import load_config
 from .router import DEFAULT_WEIGHTS
-from .train import train_router
+from .train import export_weights, train_router
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -33,7 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "train":
-            result = train_router(load_config(args.config), args.out, not args.no_resume, not args.no_progress)
+            command = f"python -m models.neural train --config {args.config} --out {args.out}"
+            result = train_router(load_config(args.config), args.out, not args.no_resume, not args.no_progress, command)
             print(f"step {result.step}, best validation reward {result.best_val:.4f}, {result.wall_s:.0f} s")
         else:
             manifest = export_weights(args.run, args.weights, "latest" if args.latest else "best")

@@ -69,12 +69,13 @@ virtual agent and ``k + 1`` for UAV k, so ``label = action - 1`` with -1 the
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
 
 from ..problem import Instance
+from .batch import TensorBatch
 
 __all__ = [
     "VIRTUAL",
@@ -102,7 +103,7 @@ def target_order(instance: Instance) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class AllocBatch:
+class AllocBatch(TensorBatch):
     """Missions padded to K_max UAVs and N_max targets, float64 (float32 goes to the network only)."""
 
     xy: torch.Tensor  # [batch, n, 2] normalised coordinates
@@ -118,10 +119,9 @@ class AllocBatch:
     carry: torch.Tensor  # [batch, K_max] lambda * Q' without slack: the most one target may weigh
     reach: torch.Tensor  # [batch, K_max] lambda * L' without slack: the longest start -> i -> end trip
 
-    @property
-    def size(self) -> int:
-        """Number of missions (rows)."""
-        return self.xy.shape[0]
+    def expand(self, rows: int) -> AllocBatch:
+        """A one-mission batch seen as ``rows`` identical rows (views, no copy)."""
+        return self.map(lambda tensor: tensor.expand(rows, *tensor.shape[1:]))
 
     @property
     def max_uavs(self) -> int:
@@ -132,15 +132,6 @@ class AllocBatch:
     def max_steps(self) -> int:
         """N_max."""
         return self.order.shape[1]
-
-    def to(self, device: torch.device | str) -> AllocBatch:
-        """The batch on ``device``."""
-        return replace(self, **{f.name: getattr(self, f.name).to(device) for f in fields(self)})
-
-    def expand(self, rows: int) -> AllocBatch:
-        """A one-mission batch seen as ``rows`` identical rows (views, no copy)."""
-        return replace(self, **{f.name: getattr(self, f.name).expand(rows, *getattr(self, f.name).shape[1:])
-                                for f in fields(self)})  # fmt: skip
 
 
 def capacity_pressure(instance: Instance) -> float:

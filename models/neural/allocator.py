@@ -34,6 +34,7 @@ from .alloc_env import AllocBatch, AllocEnv, AllocState, Observation
 from .checkpoint import load_policy_file, save_policy
 from .config import PolicyConfig
 from .decode import DecodeStrategy
+from .device import resolve_device
 from .policy import EncoderLayer
 
 __all__ = [
@@ -189,8 +190,6 @@ def _cached(path: str, mtime_ns: int, device: str) -> AllocatorPolicy:
 
 def load_allocator(weights: str | Path | None = None, device: str = "auto") -> AllocatorPolicy:
     """The allocator in ``weights`` (default :data:`DEFAULT_ALLOCATOR_WEIGHTS`), loaded once per process."""
-    from .train import resolve_device
-
     path = Path(weights) if weights is not None else DEFAULT_ALLOCATOR_WEIGHTS
     if not path.is_file():
         raise FileNotFoundError(f"allocator weights not found: {path} (train with `uavplan train cact`).")

@@ -1,7 +1,8 @@
 """C-ACT training of the allocator, with the router in Phase III (Section 4.5, Algorithm 1 lines 14-37).
 
 Phase I (the router's POMO pre-training) is :func:`.train.train_router`; its
-exported weights are ``config.router_weights``. Then, per step s:
+exported weights are ``config.router_weights``. Then, per step s (its
+:class:`~.cact_config.Phase`):
 
 * **Phase 0** (s < ``phase0_steps``; not in the paper, 0 steps by default):
   an imitation warm start. With ``teacher = "kmeans"`` the teacher allocates
@@ -31,75 +32,47 @@ exported weights are ``config.router_weights``. Then, per step s:
 
 Data and sampling of step s come from the seed ``[seed, s]`` (``[seed, s,
 rank]`` for process ``rank`` of a data-parallel run), so a resumed run
-repeats. Under torchrun (``WORLD_SIZE`` > 1) the allocator and the router are
-wrapped in ``DistributedDataParallel`` (gloo on CPU, nccl on CUDA): every
-process draws its own missions, gradients are averaged, process 0 validates,
-checkpoints and logs, and tells the others when the baseline copies.
+repeats. The run itself (resume, validation, checkpoints, log, torchrun) is
+:func:`.training.loop.run`'s: under torchrun the allocator and the router are
+both data-parallel, process 0 validates and tells the others when the baseline
+copies. This module is C-ACT's :class:`CactTask`.
 """
 
 from __future__ import annotations
 
-import copy
-import csv
-import hashlib
-import json
-import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-import torch.distributed as dist
-from torch.nn.parallel import DistributedDataParallel
-from tqdm import tqdm
 
 from ..problem import Instance
 from .alloc_env import AllocEnv, build_candidate_batch, insertion_actions
 from .alloc_reward import relaxed, routed_objectives
 from .allocator import AllocatorPolicy, load_allocator_weights, save_allocator_weights
-from .augment import augment
-from .cact_config import CactTrainConfig
-from .checkpoint import (
-    BEST,
-    CONFIG,
-    LATEST,
-    LOG,
-    Checkpoint,
-    hardware,
-    load_checkpoint,
-    load_start,
-    load_weights,
-    manifest_path,
-    read_init,
-    record_init,
-    save_checkpoint,
-    save_weights,
-)
+from .cact_config import CactTrainConfig, Phase
+from .checkpoint import Checkpoint, load_weights, save_weights
 from .config import PolicyConfig
 from .decode import Greedy, Sampling
-from .features import Subproblem, build_batch, normalise
+from .features import Subproblem
 from .policy import RoutingPolicy
-from .train import mean_over_ranks, start_process
+from .train import pomo_step
+from .training.loop import RunResult, TaskBase, distributed, run
+from .training.reinforce import RolloutBaseline, gradient_step, reinforce_loss, rollout_advantage
+from .training.rundir import export_run, load_start
 
-__all__ = ["CACT_LOG_COLUMNS", "CactResult", "export_cact", "router_pomo_step", "train_cact", "validate"]
+__all__ = ["CACT_LOG_COLUMNS", "CactResult", "CactTask", "Teacher", "export_cact", "train_cact", "validate"]
 
 #: Columns of a C-ACT run's ``log.csv``.
 CACT_LOG_COLUMNS = ("step", "phase", "lam", "train_reward", "val_reward", "wall_s")
 #: The networks a checkpoint holds.
 _SAVED = ("allocator", "baseline", "router")
-#: Config fields a resumed run may change.
-_RESUMABLE_CHANGES = frozenset({"phase3_steps", "val_every", "checkpoint_every", "num_threads", "init_allocator"})
 
 
 @dataclass(frozen=True)
-class CactResult:
-    """Where a run stopped: step, best validation score, wall time and both trained networks."""
+class CactResult(RunResult):
+    """Where a run stopped (:class:`~.training.loop.RunResult`) and both trained networks."""
 
-    step: int
-    best_val: float
-    wall_s: float
-    out_dir: Path
     allocator: AllocatorPolicy
     router: RoutingPolicy
 
@@ -107,21 +80,6 @@ class CactResult:
 def _scaled(values: np.ndarray, instances: list[Instance]) -> np.ndarray:
     """J divided by each mission's largest prize (the reward scale of :mod:`.features`)."""
     return values / np.array([max(float(i.prize.max()), 1e-12) if i.num_targets else 1.0 for i in instances])
-
-
-def router_pomo_step(router, optimizer, subs: list[Subproblem], views: int, max_grad_norm: float, generator) -> float:
-    """One POMO step of Eq. (34) on given sub-problems (the loss of :func:`.train.train_router`); mean reward."""
-    device = next(router.parameters()).device
-    batch = augment(build_batch([normalise(s) for s in subs]).to(device), views)
-    result = router(batch, Sampling(generator))
-    reward = result.reward.view(len(subs), views)  # [subs, aug]
-    advantage = (reward - reward.mean(1, keepdim=True)).view(-1).float()  # shared baseline R_aug
-    loss = -(advantage * result.log_prob).mean()
-    optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    torch.nn.utils.clip_grad_norm_(router.parameters(), max_grad_norm)
-    optimizer.step()
-    return float(reward.mean())
 
 
 class Teacher:
@@ -159,66 +117,6 @@ def teacher_labels(missions: list[Instance], router: RoutingPolicy, rng: np.rand
     return labels
 
 
-def imitation_step(nets: dict, optimizers: dict, config: CactTrainConfig, step: int, device, rank: int = -1) -> float:
-    """One Phase 0 step: cross-entropy of the teacher's labels under teacher forcing; returns the mean loss."""
-    rng = np.random.default_rng([config.seed, step] + ([rank] if rank >= 0 else []))
-    missions = [config.data.draw(rng) for _ in range(config.batch_size)]
-    slack = config.candidate_slack
-    batch = build_candidate_batch(missions, capacity=slack, range_=slack).to(device)
-    if config.teacher == "insertion":
-        actions = insertion_actions(batch, config.virtual_agent)
-    else:
-        with torch.no_grad():
-            labels = teacher_labels(missions, nets["router"], rng)
-        order = batch.order.cpu().numpy() - 2 * batch.max_uavs  # [batch, N_max] target decided at step t
-        decided = np.zeros(order.shape, dtype=np.int64)
-        for row, label in enumerate(labels):
-            m = len(label)
-            decided[row, :m] = label[order[row, :m]] + 1  # -1 (virtual agent) -> action 0
-        actions = torch.as_tensor(decided, device=device)
-    forced = nets["trained"](batch, Teacher(actions), config.virtual_agent)
-    loss = -(forced.log_prob / batch.num_steps.clamp(min=1).to(device)).mean()
-    optimizers["allocator"].zero_grad(set_to_none=True)
-    loss.backward()
-    torch.nn.utils.clip_grad_norm_(nets["allocator"].parameters(), config.max_grad_norm)
-    optimizers["allocator"].step()
-    return float(loss.detach())
-
-
-def _allocator_step(
-    nets: dict, optimizers: dict, config: CactTrainConfig, step: int, device, rank: int = -1
-) -> tuple[float, list]:
-    """Algorithm 1 lines 16-28 (or line 33 in Phase III); returns mean R and the sampled sub-problems.
-
-    ``nets["trained"]`` is the allocator as it is trained (wrapped for data parallelism or not);
-    ``rank`` >= 0 adds the process rank to the step's seed.
-    """
-    rng = np.random.default_rng([config.seed, step] + ([rank] if rank >= 0 else []))
-    lam = config.lam(step)
-    missions = [config.data.draw(rng) for _ in range(config.batch_size)]
-    slack = config.candidate_slack
-    batch = build_candidate_batch(missions, lam, capacity=slack, range_=slack).to(device)
-    generator = torch.Generator(device).manual_seed(int(rng.integers(2**62)))
-    sampled = nets["trained"](batch, Sampling(generator), config.virtual_agent)  # A* (line 19)
-    with torch.no_grad():
-        greedy = nets["baseline"](batch, Greedy(), config.virtual_agent)  # A*_bl (line 23)
-    env = AllocEnv(batch)
-    labels = env.labels(sampled.state.actions) + env.labels(greedy.state.actions)
-    scored = [relaxed(m, lam) for m in missions] * 2  # Eq. (35) in the routing too
-    values, _ = routed_objectives(scored, labels, nets["router"])  # Solve (lines 21, 25)
-    values = _scaled(values, scored).reshape(2, -1)
-    advantage = torch.as_tensor(values[0] - values[1], dtype=torch.float32, device=device)
-    loss = -(advantage * sampled.log_prob).mean()  # line 27
-    optimizers["allocator"].zero_grad(set_to_none=True)
-    loss.backward()
-    torch.nn.utils.clip_grad_norm_(nets["allocator"].parameters(), config.max_grad_norm)
-    optimizers["allocator"].step()
-    subs = [Subproblem(m, k, np.flatnonzero(lab == k)) for m, lab in zip(missions, labels, strict=False)
-            for k in range(m.num_uavs) if (lab == k).any()]  # fmt: skip
-    order = rng.permutation(len(subs))[: config.router_batch_size]
-    return float(values[0].mean()), [subs[i] for i in order]
-
-
 @torch.inference_mode()
 def validate(
     allocator: AllocatorPolicy,
@@ -247,192 +145,193 @@ def _router(config: CactTrainConfig, device) -> RoutingPolicy:
     return load_weights(path, device).train()
 
 
-def _broadcast_flag(flag: bool, device, world: int) -> bool:
-    """Process 0's ``flag`` on every process."""
-    if world == 1:
-        return flag
-    tensor = torch.tensor([int(flag)], device=device)
-    dist.broadcast(tensor, 0)
-    return bool(tensor)
+class CactTask(TaskBase):
+    """C-ACT's part of a run (:class:`~.training.loop.Task`): the allocator, its rollout baseline and
+    the router, an Adam optimiser each for the allocator and the router."""
+
+    kind = "cact"
+    log_columns = CACT_LOG_COLUMNS
+    start_field = "init_allocator"
+    config: CactTrainConfig
+
+    def build(self, device: torch.device, fresh: bool) -> None:
+        """The allocator (from the seed, or the start weights when ``fresh``), its baseline copy, the
+        router (Phase I's weights) and both optimisers."""
+        config, self.device = self.config, device
+        self.allocator = AllocatorPolicy(config.allocator).to(device)
+        if config.init_allocator and fresh:  # a resumed run has its weights in the checkpoint
+            start = load_start(
+                config.init_allocator, load_allocator_weights, config.allocator, "init_allocator", "allocator", device
+            )
+            self.allocator.load_state_dict(start.state_dict())
+        self.baseline = RolloutBaseline(self.allocator)
+        self.router = _router(config, device)
+        self.trained, self.trained_router = self.allocator, self.router  # wrapped by distribute()
+        self.optimizers = {
+            "allocator": torch.optim.Adam(self.allocator.parameters(), lr=config.lr),
+            "router": torch.optim.Adam(self.router.parameters(), lr=config.router_lr),
+        }
+
+    def _networks(self) -> dict:
+        return {"allocator": self.allocator, "baseline": self.baseline, "router": self.router}
+
+    def load_state(self, model: dict, optimizer: dict) -> None:
+        """Restore the three networks and both optimisers."""
+        for name, net in self._networks().items():
+            net.load_state_dict(model[name])
+        for name, opt in self.optimizers.items():
+            opt.load_state_dict(optimizer[name])
+
+    def state(self) -> tuple[dict, dict]:
+        """The networks (and the router's architecture, for the export) and the optimisers."""
+        model = {k: net.state_dict() for k, net in self._networks().items()}
+        optimizer = {k: opt.state_dict() for k, opt in self.optimizers.items()}
+        return model | {"router_policy": self.router.config_dict()}, optimizer
+
+    def distribute(self, world: int, device: torch.device) -> None:
+        """The allocator and the router in DistributedDataParallel when ``world`` > 1."""
+        self.trained = distributed(self.allocator, world, device)
+        self.trained_router = distributed(self.router, world, device)
+
+    def prepare_validation(self, device: torch.device) -> None:
+        """The fixed validation missions: mission i from ``[val_seed, i]``."""
+        data, seed = self.config.data, self.config.val_seed
+        self.val_missions = [data.draw(np.random.default_rng([seed, i])) for i in range(self.config.val_size)]
+
+    def step(self, step: int, rank: int, world: int) -> float:
+        """An allocator step (imitation in Phase 0), then in Phase III a router step (lines 34-36).
+
+        Returns the mean R of the sampled allocations (minus the cross-entropy in Phase 0).
+        """
+        config, rank = self.config, rank if world > 1 else -1
+        phase = config.phase(step)
+        if phase is Phase.IMITATION:
+            reward, subs = -self.imitation_step(step, rank), []
+        else:
+            reward, subs = self.allocator_step(step, rank)
+        if phase is Phase.JOINT and subs:
+            seed = int(np.random.default_rng([config.seed, step, 1] + ([rank] if rank >= 0 else [])).integers(2**62))
+            generator = torch.Generator(self.device).manual_seed(seed)
+            pomo_step(self.trained_router, self.optimizers["router"], [subs], config.num_augmentations,
+                      config.max_grad_norm, generator)  # fmt: skip
+        return reward
+
+    def _missions(self, rng: np.random.Generator) -> list[Instance]:
+        return [self.config.data.draw(rng) for _ in range(self.config.batch_size)]
+
+    def imitation_step(self, step: int, rank: int = -1) -> float:
+        """One Phase 0 step: cross-entropy of the teacher's labels under teacher forcing; returns the mean loss.
+
+        ``rank`` >= 0 adds the process rank to the step's seed.
+        """
+        config, device = self.config, self.device
+        rng = np.random.default_rng([config.seed, step] + ([rank] if rank >= 0 else []))
+        missions = self._missions(rng)
+        slack = config.candidate_slack
+        batch = build_candidate_batch(missions, capacity=slack, range_=slack).to(device)
+        if config.teacher == "insertion":
+            actions = insertion_actions(batch, config.virtual_agent)
+        else:
+            with torch.no_grad():
+                labels = teacher_labels(missions, self.router, rng)
+            order = batch.order.cpu().numpy() - 2 * batch.max_uavs  # [batch, N_max] target decided at step t
+            decided = np.zeros(order.shape, dtype=np.int64)
+            for row, label in enumerate(labels):
+                m = len(label)
+                decided[row, :m] = label[order[row, :m]] + 1  # -1 (virtual agent) -> action 0
+            actions = torch.as_tensor(decided, device=device)
+        forced = self.trained(batch, Teacher(actions), config.virtual_agent)
+        loss = -(forced.log_prob / batch.num_steps.clamp(min=1).to(device)).mean()
+        gradient_step(self.optimizers["allocator"], loss, self.allocator.parameters(), config.max_grad_norm)
+        return float(loss.detach())
+
+    def allocator_step(self, step: int, rank: int = -1) -> tuple[float, list[Subproblem]]:
+        """Algorithm 1 lines 16-28 (or line 33 in Phase III); returns mean R and the sampled sub-problems.
+
+        ``rank`` >= 0 adds the process rank to the step's seed.
+        """
+        config, device = self.config, self.device
+        rng = np.random.default_rng([config.seed, step] + ([rank] if rank >= 0 else []))
+        lam = config.lam(step)
+        missions = self._missions(rng)
+        slack = config.candidate_slack
+        batch = build_candidate_batch(missions, lam, capacity=slack, range_=slack).to(device)
+        generator = torch.Generator(device).manual_seed(int(rng.integers(2**62)))
+        sampled = self.trained(batch, Sampling(generator), config.virtual_agent)  # A* (line 19)
+        greedy = self.baseline(batch, config.virtual_agent)  # A*_bl (line 23)
+        env = AllocEnv(batch)
+        labels = env.labels(sampled.state.actions) + env.labels(greedy.state.actions)
+        scored = [relaxed(m, lam) for m in missions] * 2  # Eq. (35) in the routing too
+        values, _ = routed_objectives(scored, labels, self.router)  # Solve (lines 21, 25)
+        values = _scaled(values, scored).reshape(2, -1)
+        loss = reinforce_loss(rollout_advantage(values[0], values[1], device), sampled.log_prob)  # line 27
+        gradient_step(self.optimizers["allocator"], loss, self.allocator.parameters(), config.max_grad_norm)
+        subs = [Subproblem(m, k, np.flatnonzero(lab == k)) for m, lab in zip(missions, labels, strict=False)
+                for k in range(m.num_uavs) if (lab == k).any()]  # fmt: skip
+        order = rng.permutation(len(subs))[: config.router_batch_size]
+        return float(values[0].mean()), [subs[i] for i in order]
+
+    def validate(self) -> float:
+        """Mean scaled J of the greedy allocations of the validation missions, routed greedily."""
+        config = self.config
+        return validate(self.allocator, self.router, self.val_missions, self.device, config.virtual_agent,
+                        config.candidate_slack)  # fmt: skip
+
+    def improved(self) -> None:
+        """Line 29: the baseline copies the improved allocator."""
+        self.baseline.update(self.allocator)
+
+    def log_fields(self, step: int, world: int) -> dict:
+        """The phase and lambda of the last step done."""
+        return {"phase": self.config.phase(step - 1), "lam": f"{self.config.lam(step - 1):.4f}"}
 
 
-def _log(out_dir: Path, step: int, row: dict | None = None) -> None:
-    """Append ``row``; without one, (re)start the log keeping the rows up to ``step``."""
-    path = out_dir / LOG
-    if row is not None:
-        with path.open("a", newline="") as handle:
-            csv.DictWriter(handle, CACT_LOG_COLUMNS).writerow(row)
-        return
-    rows = []
-    if step and path.exists():
-        with path.open(newline="") as handle:
-            rows = [r for r in csv.DictReader(handle) if int(r["step"]) <= step]
-    with path.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, CACT_LOG_COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
-
-
-def train_cact(config: CactTrainConfig, out_dir: str | Path, resume: bool = True, progress: bool = True) -> CactResult:
-    """Run (or resume) C-ACT Phases II and III; write ``latest.pt``, ``best.pt``, ``log.csv``, ``config.json``.
+def train_cact(
+    config: CactTrainConfig, out_dir: str | Path, resume: bool = True, progress: bool = True, command: str = ""
+) -> CactResult:
+    """Run (or resume) C-ACT Phases 0, II and III; write ``latest.pt``, ``best.pt``, ``log.csv``, ``config.json``.
 
     Parameters
     ----------
     config
         The run (:class:`~models.neural.cact_config.CactTrainConfig`).
     out_dir
-        Run directory.
+        Run directory (:mod:`.training.rundir`).
     resume
         Continue from ``out_dir/latest.pt`` when it exists (up to ``config.steps``).
     progress
         Show a tqdm progress bar.
+    command
+        The command line that started the run (for the manifest).
     """
-    world, rank, device, owns_group = start_process(config.device, config.num_threads)
-    out_dir = Path(out_dir)
-    if rank == 0:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    # 1. The networks and optimisers: fresh from the seed (router from Phase I), or the latest checkpoint.
-    torch.manual_seed(config.seed)
-    allocator = AllocatorPolicy(config.allocator).to(device)
-    resuming = resume and (out_dir / LATEST).exists()
-    if config.init_allocator and not resuming:  # a resumed run has its weights in the checkpoint
-        start = load_start(
-            config.init_allocator, load_allocator_weights, config.allocator, "init_allocator", "allocator", device
-        )
-        allocator.load_state_dict(start.state_dict())
-    nets = {"allocator": allocator, "baseline": copy.deepcopy(allocator).eval(), "router": _router(config, device)}
-    optimizers = {
-        "allocator": torch.optim.Adam(allocator.parameters(), lr=config.lr),
-        "router": torch.optim.Adam(nets["router"].parameters(), lr=config.router_lr),
-    }
-    step, wall_s, best_val = 0, 0.0, -math.inf
-    if resuming:
-        saved = load_checkpoint(out_dir / LATEST)
-        current, defaults = config.to_dict(), CactTrainConfig().to_dict()  # fields newer than the run: defaults
-        changed = sorted(
-            k for k in current if current[k] != saved.config.get(k, defaults[k]) and k not in _RESUMABLE_CHANGES
-        )
-        if changed:
-            raise ValueError(f"cannot resume: {', '.join(changed)} differ(s) from the checkpoint's config.")
-        for name in _SAVED:
-            nets[name].load_state_dict(saved.model[name])
-        for name, optimizer in optimizers.items():
-            optimizer.load_state_dict(saved.optimizer[name])
-        torch.set_rng_state(saved.torch_rng)
-        step, wall_s, best_val = saved.step, saved.wall_s, saved.best_val
-    ids = [device.index] if device.type == "cuda" else None
-    nets["trained"] = DistributedDataParallel(allocator, device_ids=ids) if world > 1 else allocator
-    trained_router = DistributedDataParallel(nets["router"], device_ids=ids) if world > 1 else nets["router"]
-    if rank == 0:
-        (out_dir / CONFIG).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
-        _log(out_dir, step)
-        if config.init_allocator and step == 0:  # what a fine-tuning run started from, for the manifest
-            record_init(out_dir, config.init_allocator)
-    val_missions = [config.data.draw(np.random.default_rng([config.val_seed, i])) for i in range(config.val_size)]
-    info = hardware(device, world)
-    router_policy = nets["router"].config_dict()
-    bar = tqdm(total=config.steps, initial=step, disable=not (progress and rank == 0), desc="cact", unit="step")
-    tic, rewards = time.perf_counter(), []
-    # 2. The loop: an allocator step (+ a router step in Phase III), now and then validation and checkpoints.
-    while step < config.steps:
-        phase = config.phase(step)
-        if phase == "0":
-            reward, subs = -imitation_step(nets, optimizers, config, step, device, rank if world > 1 else -1), []
-        else:
-            reward, subs = _allocator_step(nets, optimizers, config, step, device, rank if world > 1 else -1)
-        if phase == "III" and subs:  # Phase III, lines 34-36
-            seed = int(np.random.default_rng([config.seed, step, 1] + ([rank] if world > 1 else [])).integers(2**62))
-            generator = torch.Generator(device).manual_seed(seed)
-            router_pomo_step(trained_router, optimizers["router"], subs, config.num_augmentations,
-                             config.max_grad_norm, generator)  # fmt: skip
-        rewards.append(reward)
-        step += 1
-        bar.update()
-        validating = step % config.val_every == 0 or step == config.steps
-        if not (validating or step % config.checkpoint_every == 0):
-            continue
-        train_reward = mean_over_ranks(float(np.mean(rewards)), device, world)
-        rewards = []
-        validating_here = validating and rank == 0
-        val = (
-            validate(allocator, nets["router"], val_missions, device, config.virtual_agent, config.candidate_slack)
-            if validating_here
-            else None
-        )
-        improved = _broadcast_flag(val is not None and val > best_val, device, world)
-        if improved:  # line 29: the baseline copies an improved allocator (on every process)
-            best_val = val if val is not None else best_val
-            nets["baseline"].load_state_dict(allocator.state_dict())
-        if rank != 0:
-            dist.barrier()
-            continue
-        now = wall_s + time.perf_counter() - tic
-        state = Checkpoint(
-            step, now, best_val, {k: nets[k].state_dict() for k in _SAVED} | {"router_policy": router_policy},
-            {k: v.state_dict() for k, v in optimizers.items()}, torch.get_rng_state(), config.to_dict(), info,
-        )  # fmt: skip
-        if improved:
-            save_checkpoint(out_dir / BEST, state)
-        save_checkpoint(out_dir / LATEST, state)
-        row = {"step": step, "phase": config.phase(step - 1), "lam": f"{config.lam(step - 1):.4f}",
-               "train_reward": f"{train_reward:.6f}", "val_reward": "" if val is None else f"{val:.6f}",
-               "wall_s": f"{now:.1f}"}  # fmt: skip
-        _log(out_dir, step, row)
-        bar.set_postfix(train=row["train_reward"], val=row["val_reward"] or "-")
-        if world > 1:
-            dist.barrier()
-    bar.close()
-    wall_s += time.perf_counter() - tic
-    if owns_group:
-        dist.destroy_process_group()
-    return CactResult(step, best_val, wall_s, out_dir, allocator, nets["router"])
+    task = CactTask(config)
+    result = run(task, out_dir, resume, progress, command)
+    return CactResult(result.step, result.best_val, result.wall_s, result.out_dir, task.allocator, task.router)
+
+
+def _cact_metrics(saved: Checkpoint, config: CactTrainConfig, rows: list[dict]) -> dict:
+    return {"reward": "J of Eq. (1) / largest prize; greedy allocation (lambda = 1), greedy routing"}
 
 
 def export_cact(run_dir: str | Path, allocator_weights: str | Path, router_weights: str | Path | None = None,
                 which: str = "best") -> Path:  # fmt: skip
     """Write a run's allocator (and, if asked, its Phase III router) as shipped weights plus a manifest.
 
-    The manifest beside the allocator weights (:func:`.checkpoint.manifest_path`)
+    The manifest beside the allocator weights (:func:`.training.rundir.export_run`)
     holds the config, seed, data distribution, steps, wall time, hardware, the
-    validation curve of ``log.csv``, the best validation score and the sha256
-    of each file written. Returns the manifest's path.
+    validation curve of ``log.csv``, the best validation score, the sha256 of
+    each file written, the start allocator of a fine-tuning run and the command.
+    Returns the manifest's path.
     """
-    if which not in ("best", "latest"):
-        raise ValueError("which must be 'best' or 'latest'.")
-    run_dir = Path(run_dir)
-    saved = load_checkpoint(run_dir / (BEST if which == "best" else LATEST))
-    config = CactTrainConfig.from_dict(CactTrainConfig().to_dict() | saved.config)  # older runs: new fields default
-    allocator = AllocatorPolicy(config.allocator)
-    allocator.load_state_dict(saved.model["allocator"])
-    written = {"allocator": save_allocator_weights(allocator, allocator_weights)}
-    if router_weights is not None:
-        router = RoutingPolicy(PolicyConfig(**saved.model["router_policy"]))
-        router.load_state_dict(saved.model["router"])
-        written["router"] = save_weights(router, router_weights)
-    with (run_dir / LOG).open(newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    manifest = {
-        "weights": {k: p.name for k, p in written.items()},
-        "sha256": {k: hashlib.sha256(p.read_bytes()).hexdigest() for k, p in written.items()},
-        "checkpoint": which,
-        "config": config.to_dict(),
-        "seed": config.seed,
-        "data_distribution": config.to_dict()["data"],
-        "steps": saved.step,
-        "wall_s": round(saved.wall_s, 1),
-        "hardware": saved.hardware,
-        "validation_curve": [
-            {"step": int(r["step"]), "val_reward": float(r["val_reward"])} for r in rows if r["val_reward"]
-        ],
-        "final_metrics": {
-            "best_val_reward": saved.best_val,
-            "val_size": config.val_size,
-            "val_seed": config.val_seed,
-            "reward": "J of Eq. (1) / largest prize; greedy allocation (lambda = 1), greedy routing",
-        },
-    }
-    if (init := read_init(run_dir)) is not None:
-        manifest["init_allocator"] = init
-    path = manifest_path(written["allocator"])
-    path.write_text(json.dumps(manifest, indent=2) + "\n")
-    return path
+
+    def write(saved: Checkpoint, config: CactTrainConfig) -> dict[str, Path]:
+        allocator = AllocatorPolicy(config.allocator)
+        allocator.load_state_dict(saved.model["allocator"])
+        written = {"allocator": save_allocator_weights(allocator, allocator_weights)}
+        if router_weights is not None:
+            router = RoutingPolicy(PolicyConfig(**saved.model["router_policy"]))
+            router.load_state_dict(saved.model["router"])
+            written["router"] = save_weights(router, router_weights)
+        return written
+
+    return export_run(run_dir, CactTask.kind, CactTrainConfig, which, write, _cact_metrics, "init_allocator")

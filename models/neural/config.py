@@ -1,10 +1,16 @@
-"""Validated parameter dataclasses of the neural router, mapped 1:1 onto JSON config files.
+"""Validated parameter dataclasses of the neural models, mapped 1:1 onto JSON config files.
 
 ``configs/router.json`` (the CPU training run) and ``configs/router_smoke.json``
 (the CI smoke test) each hold one :class:`RouterTrainConfig`: its scalar
 fields at the top level, its :class:`PolicyConfig` under ``"policy"`` and its
 :class:`SubproblemConfig` under ``"data"``. An unknown or missing key is an
 error, so a file and the dataclass cannot drift apart.
+
+A file may instead name a base file with ``"extends"`` (a path relative to its
+own folder) and hold only the keys that differ: :func:`read_config` merges it
+over its base (nested objects key by key), which is how every file is read.
+:class:`TrainConfig` holds the fields every training run has (the run loop's
+and the optimiser's), shared by the router's and C-ACT's configs.
 """
 
 from __future__ import annotations
@@ -13,18 +19,33 @@ import json
 import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from typing import ClassVar, TypeVar
 
-__all__ = ["DEVICES", "PolicyConfig", "RouterTrainConfig", "SubproblemConfig", "load_config"]
+from ..generate import check_range
 
-#: Accepted values of :attr:`RouterTrainConfig.device`.
+__all__ = [
+    "DEVICES",
+    "PolicyConfig",
+    "RouterTrainConfig",
+    "SubproblemConfig",
+    "TrainConfig",
+    "load_config",
+    "read_config",
+]
+
+#: Accepted values of :attr:`TrainConfig.device`.
 DEVICES = ("auto", "cpu", "cuda")
+#: The key of a config file that names the file it overrides.
+EXTENDS = "extends"
+
+Config = TypeVar("Config", bound="TrainConfig")
 
 
-def _check_range(name: str, pair: tuple[float, float], low: float = 0.0) -> tuple[float, float]:
-    lo, hi = (float(v) for v in pair)
-    if not (math.isfinite(lo) and math.isfinite(hi) and low <= lo <= hi):
-        raise ValueError(f"{name} must be a range {low} <= low <= high.")
-    return lo, hi
+def require_positive(config, names: tuple[str, ...]) -> None:
+    """``ValueError`` naming the first of ``names`` whose value on ``config`` is below 1."""
+    for name in names:
+        if getattr(config, name) < 1:
+            raise ValueError(f"{name} must be positive.")
 
 
 @dataclass(frozen=True)
@@ -56,9 +77,7 @@ class PolicyConfig:
     range_cap: float = 16.0
 
     def __post_init__(self) -> None:
-        for name in ("d_model", "num_layers", "num_heads", "d_ff"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be positive.")
+        require_positive(self, ("d_model", "num_layers", "num_heads", "d_ff"))
         if self.d_model % self.num_heads:
             raise ValueError("d_model must be a multiple of num_heads.")
         if not (self.tanh_clip > 0 and self.range_cap > 0):
@@ -125,7 +144,7 @@ class SubproblemConfig:
         if self.num_uavs < 1:
             raise ValueError("num_uavs must be positive.")
         for name in ("capacity", "range", "demand", "prize", "loose_factor"):
-            set_(self, name, _check_range(name, getattr(self, name)))
+            set_(self, name, check_range(name, getattr(self, name)))
         if self.capacity[0] <= 0:
             raise ValueError("capacity must be positive.")
         for name in ("cluster_share", "knn_share", "loose_share", "unbounded_share", "end_base_share"):
@@ -138,7 +157,76 @@ class SubproblemConfig:
 
 
 @dataclass(frozen=True)
-class RouterTrainConfig:
+class TrainConfig:
+    """The fields of every training run: the optimiser, the run loop's schedule, seed and device.
+
+    Parameters
+    ----------
+    lr, max_grad_norm
+        Adam learning rate (constant) and the gradient-norm clip.
+    num_augmentations
+        N_aug of the POMO step (Eq. (34)), 1..8 symmetries of the unit square.
+    seed
+        Seeds the initial weights, the training data and the sampling.
+    num_threads
+        torch intra-op threads per process; 0 leaves torch's default.
+    device
+        ``auto`` (CUDA when available), ``cpu`` or ``cuda``.
+    val_size, val_seed, val_every
+        The fixed validation set and how often (steps) it is scored.
+    checkpoint_every
+        Steps between ``latest.pt`` checkpoints (also written at every validation).
+    """
+
+    #: Fields a resumed run may change (everything else must match its checkpoint's config).
+    resumable: ClassVar[frozenset[str]] = frozenset({"val_every", "checkpoint_every", "num_threads"})
+    #: The nested dataclasses of the JSON form, by key.
+    parts: ClassVar[dict[str, type]] = {}
+
+    max_grad_norm: float = 1.0
+    num_augmentations: int = 8
+    seed: int = 0
+    num_threads: int = 0
+    lr: float = 1e-4
+    val_size: int = 64
+    val_seed: int = 2026
+    val_every: int = 50
+    checkpoint_every: int = 10
+    device: str = "auto"
+
+    def __post_init__(self) -> None:
+        require_positive(self, ("val_size", "val_every", "checkpoint_every"))
+        if not 1 <= self.num_augmentations <= 8:
+            raise ValueError("num_augmentations must lie in 1..8.")
+        if not (self.lr > 0 and self.max_grad_norm > 0):
+            raise ValueError("lr and max_grad_norm must be positive.")
+        if self.seed < 0 or self.val_seed < 0 or self.num_threads < 0:
+            raise ValueError("seed, val_seed and num_threads must be >= 0.")
+        if self.device not in DEVICES:
+            raise ValueError(f"device must be one of {', '.join(DEVICES)}.")
+
+    def to_dict(self) -> dict:
+        """The JSON form (nested objects for :attr:`parts`, ranges as lists)."""
+        return json.loads(json.dumps(asdict(self)))
+
+    @classmethod
+    def from_dict(cls: type[Config], raw: dict) -> Config:
+        """The config from its JSON form; unknown or missing keys raise ``ValueError``."""
+        return build_nested(cls, raw, cls.parts)
+
+    @classmethod
+    def from_saved(cls: type[Config], raw: dict) -> Config:
+        """The config of a checkpoint; fields newer than the run take their defaults."""
+        return cls.from_dict(cls().to_dict() | raw)
+
+    @classmethod
+    def load(cls: type[Config], path: str | Path) -> Config:
+        """The config of a JSON file, its ``extends`` chain resolved (:func:`read_config`)."""
+        return cls.from_dict(read_config(path))
+
+
+@dataclass(frozen=True)
+class RouterTrainConfig(TrainConfig):
     """POMO training of the routing policy (Section 4.5, Phase I; Eq. (34)).
 
     Parameters
@@ -151,22 +239,8 @@ class RouterTrainConfig:
         Sub-problems per step and per process; each is rolled out under all
         ``num_augmentations`` symmetries (so ``batch_size * num_augmentations``
         rollouts per step).
-    num_augmentations
-        N_aug of Eq. (34), 1..8 symmetries of the unit square.
-    lr, max_grad_norm
-        Adam learning rate (constant) and the gradient-norm clip.
     epoch_size
         Sub-problems per epoch, only for the ``epoch`` column of the log.
-    val_size, val_seed, val_every
-        The fixed validation set (greedy decoding) and how often (steps) it is scored.
-    checkpoint_every
-        Steps between ``latest.pt`` checkpoints (also written at every validation).
-    seed
-        Seeds the initial weights, the training data and the sampling.
-    device
-        ``auto`` (CUDA when available), ``cpu`` or ``cuda``.
-    num_threads
-        torch intra-op threads per process; 0 leaves torch's default.
     chunks
         Each step's sub-problems are sorted by size and rolled out in this many
         chunks, their gradients summed before the update: the same Eq. (34)
@@ -185,55 +259,32 @@ class RouterTrainConfig:
         weight makes tour length a signal of its own. Validation, POMO's
         choice of the best rollout and inference always use the instance's
         objective (weight 1).
+
+    The optimiser, schedule, seed and device fields are :class:`TrainConfig`'s
+    (here validation scores 256 sub-problems by greedy decoding every 100 steps).
     """
+
+    resumable: ClassVar[frozenset[str]] = TrainConfig.resumable | {"steps", "chunks", "init_weights"}
+    parts: ClassVar[dict[str, type]] = {"policy": PolicyConfig, "data": SubproblemConfig}
 
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     data: SubproblemConfig = field(default_factory=SubproblemConfig)
     steps: int = 2000
     batch_size: int = 64
-    num_augmentations: int = 8
-    lr: float = 1e-4
-    max_grad_norm: float = 1.0
     epoch_size: int = 6400
+    chunks: int = 1
+    length_weight: float = 1.0
+    init_weights: str = ""
     val_size: int = 256
-    val_seed: int = 2026
     val_every: int = 100
     checkpoint_every: int = 25
-    seed: int = 0
-    device: str = "auto"
-    num_threads: int = 0
-    chunks: int = 1
-    init_weights: str = ""
-    length_weight: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("steps", "batch_size", "epoch_size", "val_size", "val_every", "checkpoint_every", "chunks"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be positive.")
-        if not 1 <= self.num_augmentations <= 8:
-            raise ValueError("num_augmentations must lie in 1..8.")
-        if not (self.lr > 0 and self.max_grad_norm > 0):
-            raise ValueError("lr and max_grad_norm must be positive.")
-        if self.seed < 0 or self.val_seed < 0 or self.num_threads < 0:
-            raise ValueError("seed, val_seed and num_threads must be >= 0.")
+        require_positive(self, ("steps", "batch_size", "epoch_size"))
+        super().__post_init__()
+        require_positive(self, ("chunks",))
         if not (math.isfinite(self.length_weight) and self.length_weight >= 0):
             raise ValueError("length_weight must be finite and >= 0.")
-        if self.device not in DEVICES:
-            raise ValueError(f"device must be one of {', '.join(DEVICES)}.")
-
-    def to_dict(self) -> dict:
-        """The JSON form (nested ``policy`` and ``data`` objects, ranges as lists)."""
-        return json.loads(json.dumps(asdict(self)))
-
-    @classmethod
-    def from_dict(cls, raw: dict) -> RouterTrainConfig:
-        """The config from its JSON form; unknown or missing keys raise ``ValueError``."""
-        return build_nested(cls, raw, {"policy": PolicyConfig, "data": SubproblemConfig})
-
-    @classmethod
-    def from_saved(cls, raw: dict) -> RouterTrainConfig:
-        """The config of a checkpoint; fields newer than the run take their defaults."""
-        return cls.from_dict(cls().to_dict() | raw)
 
 
 def build_nested(cls, raw: dict, parts: dict):
@@ -261,12 +312,43 @@ def _build(cls, raw: dict | None, where: str):
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()})
 
 
-def load_config(path: str | Path) -> RouterTrainConfig:
-    """Read a :class:`RouterTrainConfig` from a JSON file (e.g. ``configs/router.json``)."""
+def read_config(path: str | Path) -> dict:
+    """The JSON object of a config file, merged over the file its ``"extends"`` names (if any).
+
+    The base is found relative to the file's folder and may extend another in
+    turn; keys of the file replace the base's, nested objects (``policy``,
+    ``data``, ``allocator``) key by key. A missing base raises
+    ``FileNotFoundError``, a chain that comes back to a file ``ValueError``.
+    """
+    return _read(Path(path), ())
+
+
+def _read(path: Path, seen: tuple[Path, ...]) -> dict:
+    if path.resolve() in seen:
+        raise ValueError(f"{path}: 'extends' comes back to a file it started from.")
     try:
-        raw = json.loads(Path(path).read_text())
+        raw = json.loads(path.read_text())
     except json.JSONDecodeError as error:
         raise ValueError(f"{path} is not valid JSON: {error}") from None
     if not isinstance(raw, dict):
         raise ValueError(f"{path} must hold a JSON object.")
-    return RouterTrainConfig.from_dict(raw)
+    base = raw.pop(EXTENDS, None)
+    if base is None:
+        return raw
+    if not (isinstance(base, str) and base):
+        raise ValueError(f"{path}: '{EXTENDS}' must name a config file.")
+    return merge_config(_read(path.parent / base, (*seen, path.resolve())), raw)
+
+
+def merge_config(base: dict, override: dict) -> dict:
+    """``base`` with the keys of ``override``; where both hold an object, merged key by key."""
+    merged = dict(base)
+    for key, value in override.items():
+        below = base.get(key)
+        merged[key] = merge_config(below, value) if isinstance(value, dict) and isinstance(below, dict) else value
+    return merged
+
+
+def load_config(path: str | Path) -> RouterTrainConfig:
+    """Read a :class:`RouterTrainConfig` from a JSON file (e.g. ``configs/router.json``)."""
+    return RouterTrainConfig.load(path)

@@ -34,12 +34,13 @@ nodes 2..m+1 the sub-problem's targets in the order given, then padding.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 
 from ..problem import Instance
+from .batch import TensorBatch
 
 __all__ = ["END", "FIRST_TARGET", "START", "Frame", "Subproblem", "SubproblemBatch", "build_batch", "normalise"]
 
@@ -115,7 +116,7 @@ def normalise(sub: Subproblem) -> NormalisedSubproblem:
 
 
 @dataclass(frozen=True)
-class SubproblemBatch:
+class SubproblemBatch(TensorBatch):
     """Sub-problems padded to one node count ``n``, as float64 tensors (float32 goes to the network only)."""
 
     xy: torch.Tensor  # [batch, n, 2] normalised coordinates
@@ -126,22 +127,13 @@ class SubproblemBatch:
     valid: torch.Tensor  # [batch, n] bool, False on padding
 
     @property
-    def size(self) -> int:
-        """Number of sub-problems (rollouts) in the batch."""
-        return self.xy.shape[0]
-
-    @property
     def num_nodes(self) -> int:
         """n = 2 + the largest target count."""
         return self.xy.shape[1]
 
-    def to(self, device: torch.device | str) -> SubproblemBatch:
-        """The batch on ``device``."""
-        return replace(self, **{f.name: getattr(self, f.name).to(device) for f in fields(self)})
-
     def repeat(self, times: int) -> SubproblemBatch:
         """Each sub-problem ``times`` times in a row: row ``b * times + a`` is copy a of sub-problem b."""
-        return replace(self, **{f.name: getattr(self, f.name).repeat_interleave(times, 0) for f in fields(self)})
+        return self.map(lambda tensor: tensor.repeat_interleave(times, 0))
 
     def with_xy(self, xy: torch.Tensor) -> SubproblemBatch:
         """The same batch with other coordinates (an augmentation)."""

@@ -28,9 +28,9 @@ from ..repair import repair_route
 from .augment import NUM_SYMMETRIES, augment
 from .checkpoint import load_weights
 from .decode import Greedy, Rollout, Sampling, best_of
+from .device import resolve_device
 from .features import FIRST_TARGET, Subproblem, build_batch, normalise
 from .policy import RoutingPolicy
-from .train import resolve_device
 
 __all__ = [
     "DEFAULT_WEIGHTS",
