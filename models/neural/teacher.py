@@ -60,6 +60,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..hashing import file_sha256
 from ..problem import Instance, Plan, evaluate, violations
 from .config import SubproblemConfig
 from .features import Subproblem
@@ -164,7 +165,7 @@ def _write_shard(path: Path, arrays: dict) -> str:
     """Write ``arrays`` to ``path`` atomically; returns the file's sha256."""
     tmp = path.with_suffix(".tmp.npz")
     np.savez_compressed(tmp, **arrays)
-    digest = hashlib.sha256(tmp.read_bytes()).hexdigest()
+    digest = file_sha256(tmp)
     os.replace(tmp, path)
     return digest
 
@@ -223,7 +224,7 @@ def _finished_shards(out: Path, header: dict) -> tuple[dict, float]:
     done = {}
     for name, entry in saved.get("shards", {}).items():
         shard = out / name
-        if shard.exists() and hashlib.sha256(shard.read_bytes()).hexdigest() == entry["sha256"]:
+        if shard.exists() and file_sha256(shard) == entry["sha256"]:
             done[name] = entry
     return done, float(saved.get("wall_s", 0.0))
 
@@ -374,8 +375,7 @@ def load_teacher_set(path: str | Path, limit: int | None = None) -> TeacherSet:
     parts: dict[str, list[np.ndarray]] = {key: [] for key in _ARRAYS}
     total = 0
     for name, entry in sorted(manifest["shards"].items()):
-        data = (path / name).read_bytes()
-        if hashlib.sha256(data).hexdigest() != entry["sha256"]:
+        if file_sha256(path / name) != entry["sha256"]:
             raise ValueError(f"{path / name}: sha256 differs from the manifest.")
         with np.load(path / name) as shard:
             for key in _ARRAYS:

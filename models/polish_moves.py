@@ -1,0 +1,299 @@
+"""The moves of route polishing (:mod:`models.polish`), each scored for every UAV of a plan at once.
+
+* **2-opt** (within a route): reverse the segment x_i..x_j; the length changes by
+  ``c(a, x_j) + c(x_i, b) - c(a, x_i) - c(x_j, b)`` with a, b the nodes before x_i and after x_j.
+  The best move of every route is applied together (routes are independent).
+* **or-opt** (within a route): move a segment of 1-3 targets, possibly reversed, to another edge.
+* **insertion**: put an unserved target at its cheapest place in a route that can still carry it
+  (capacity Q_k, Eq. (6)) and fly it (range L_k, Eq. (7)); the best over all UAVs.
+* **swap**: replace a served target by an unserved one in its place (a full route makes room).
+* **removal**: drop a target that costs more than it brings.
+
+Insertion, swap and removal change a UAV's load, so they are scored by the exact change of the
+whole-plan objective of Eq. (1), ``Delta J = Delta prize - alpha * Delta length - beta * Delta Psi``,
+where the balance Psi (population variance of the usage rates ``U_k = load_k / Q_k``, Eq. (2))
+after the move comes from the sums ``S1 = sum U`` and ``S2 = sum U^2``:
+``Psi' = S2' / K - (S1' / K)^2``. The intra-route moves change no load: they change J by
+``-alpha * Delta length`` alone. Every move is applied only after the route's length is
+recomputed (so an asymmetric distance matrix cannot fool the deltas) and the route still fits.
+Scores are numpy arrays over ``[UAV, position, ...]``; lengths come from ``instance.metric`` for the
+pairs needed (no dense matrix).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .problem import TOLERANCE, Instance, route_length
+
+__all__ = ["EPS", "PolishState", "insert", "or_opt", "remove", "swap", "two_opt"]
+
+#: Smallest change of the objective (or of a length) counted as an improvement.
+EPS = 1e-9
+#: The or-opt moves: (segment length, reversed).
+_OR_OPT_MOVES = tuple((size, reverse) for size in (1, 2, 3) for reverse in (False, True))
+#: Upper bound on the candidates scored at once by insertion (UAVs x edges x targets).
+_INSERT_CHUNK = 1 << 21
+
+
+@dataclass
+class PolishState:
+    """The routes being polished, with each UAV's load and length (kept up to date).
+
+    ``tabu`` marks targets that insertion and swap leave out for now (a perturbation's
+    removed targets, so that the search looks elsewhere first).
+    """
+
+    instance: Instance
+    routes: list[list[int]]
+    load: np.ndarray  # [K]
+    length: np.ndarray  # [K]
+    tabu: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))  # [N] bool, or empty: none
+
+    @classmethod
+    def of(cls, instance: Instance, routes) -> PolishState:
+        """The state of ``routes`` (one target list per UAV)."""
+        k_count = instance.num_uavs
+        state = cls(instance, [list(r) for r in routes], np.zeros(k_count), np.zeros(k_count))
+        for k, route in enumerate(state.routes):
+            state.set_route(k, route)
+        return state
+
+    def copy(self) -> PolishState:
+        """An independent copy (routes, loads, lengths; no tabu)."""
+        return PolishState(self.instance, [list(r) for r in self.routes], self.load.copy(), self.length.copy())
+
+    @property
+    def usage(self) -> np.ndarray:
+        """U_k = load_k / Q_k, 0 for an unbounded capacity; # [K]."""
+        inst = self.instance
+        return np.where(np.isinf(inst.capacity), 0.0, self.load / inst.capacity)
+
+    def objective(self) -> float:
+        """J of Eq. (1) of the routes (each target at most once)."""
+        inst = self.instance
+        prize = sum(float(inst.prize[r].sum()) for r in self.routes)
+        return prize - inst.alpha * float(self.length.sum()) - inst.beta * float(self.usage.var())
+
+    def padded(self) -> tuple[np.ndarray, np.ndarray]:
+        """Node indices start, targets, end of every route, padded with the end node; # [K, P], counts # [K]."""
+        inst, k_count = self.instance, self.instance.num_uavs
+        counts = np.array([len(r) for r in self.routes])
+        nodes = np.repeat(np.array([inst.end_node(k) for k in range(k_count)])[:, None], counts.max() + 2, 1)
+        for k, route in enumerate(self.routes):
+            nodes[k, 0] = inst.start_node(k)
+            nodes[k, 1 : len(route) + 1] = route
+        return nodes, counts
+
+    def set_route(self, k: int, route: list[int]) -> None:
+        """Make ``route`` UAV k's route (no checks)."""
+        self.routes[k] = route
+        self.load[k] = self.instance.demand[route].sum()
+        self.length[k] = route_length(self.instance, k, route)
+
+    def fits(self, k: int, route: list[int]) -> bool:
+        """Route ``route`` within UAV k's capacity and range."""
+        inst = self.instance
+        load_ok = inst.demand[route].sum() <= inst.capacity[k] + TOLERANCE
+        return bool(load_ok and route_length(inst, k, route) <= inst.range[k] + TOLERANCE)
+
+
+def _distance(instance: Instance, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """c(a, b) for node index arrays of one broadcast shape, from ``instance.metric``."""
+    return instance.metric.pairs(a, b)
+
+
+def _balance_change(state: PolishState, change: np.ndarray) -> np.ndarray:
+    """Psi' - Psi (Eq. (2)) when UAV k's usage changes by ``change[k, ...]`` (# [K, ...], one move each)."""
+    usage = state.usage
+    count = len(usage)
+    here = usage.reshape((-1,) + (1,) * (change.ndim - 1))  # U_k, broadcast over the moves
+    s1 = usage.sum() + change
+    s2 = (usage**2).sum() - here**2 + (here + change) ** 2
+    return np.maximum(s2 / count - (s1 / count) ** 2, 0.0) - float(usage.var())
+
+
+# -- intra-route moves (load unchanged) --------------------------------------------
+def two_opt(state: PolishState) -> bool:
+    """Apply the best improving 2-opt move of every route; True when a route got shorter."""
+    nodes, counts = state.padded()  # [K, P]
+    if counts.max() < 2:
+        return False
+    pair = _distance(state.instance, nodes[:, :, None], nodes[:, None, :])  # [K, P, P] c(x_a, x_b)
+    p = nodes.shape[1]
+    i, j = np.arange(1, p - 1)[:, None], np.arange(1, p - 1)[None, :]  # segment x_i..x_j, 1 <= i < j <= n
+    rows = np.arange(len(nodes))[:, None, None]
+    delta = pair[rows, i - 1, j] + pair[rows, i, j + 1] - pair[rows, i - 1, i] - pair[rows, j, j + 1]
+    valid = (i < j) & (j <= counts[:, None, None])  # [K, P-2, P-2]
+    return _apply_best(state, np.where(valid, delta, np.inf), lambda r, a, b: r[:a] + r[a : b + 1][::-1] + r[b + 1 :])
+
+
+def or_opt(state: PolishState) -> bool:
+    """Apply the best improving segment move (1-3 targets, either direction) of every route."""
+    nodes, counts = state.padded()  # [K, P]
+    p = nodes.shape[1]
+    if counts.max() < 2:
+        return False
+    pair = _distance(state.instance, nodes[:, :, None], nodes[:, None, :])  # [K, P, P]
+    rows = np.arange(len(nodes))[:, None, None]
+    i = np.arange(1, p - 1)[:, None]  # the segment x_i .. x_{i+size-1}
+    j = np.arange(0, p - 1)[None, :]  # moved into the edge (x_j, x_{j+1})
+    n = counts[:, None, None]
+    deltas = []
+    for size, reverse in _OR_OPT_MOVES:
+        end = np.minimum(i + size, p - 1)  # the node after the segment (clipped where invalid)
+        first, last = (end - 1, i) if reverse else (i, end - 1)
+        cut = pair[rows, i - 1, i] + pair[rows, end - 1, end] - pair[rows, i - 1, end]
+        put = pair[rows, j, first] + pair[rows, last, j + 1] - pair[rows, j, j + 1]
+        valid = (i + size - 1 <= n) & (j <= n) & ((j < i - 1) | (j >= i + size))
+        deltas.append(np.where(valid, put - cut, np.inf))  # [K, P-2, P-1]
+
+    def move(route: list[int], variant: int, a: int, b: int) -> list[int]:
+        # a indexes i (the segment is route[a : a + size]), b is j (insert after node x_j).
+        size, reverse = _OR_OPT_MOVES[variant]
+        segment, rest = route[a : a + size], route[:a] + route[a + size :]
+        at = b if b <= a else b - size
+        return rest[:at] + (segment[::-1] if reverse else segment) + rest[at:]
+
+    return _apply_best(state, np.stack(deltas, 1), move)  # [K, moves, P-2, P-1]
+
+
+def _apply_best(state: PolishState, delta: np.ndarray, move) -> bool:
+    """For every route whose best ``delta`` (# [K, ...]) shortens it, apply ``move(route, *index)``
+    (the index of the best delta), kept only when the recomputed length is shorter and the route fits."""
+    flat = delta.reshape(len(delta), -1)
+    best = flat.argmin(1)  # [K]
+    improved = False
+    for k in np.flatnonzero(flat[np.arange(len(flat)), best] < -EPS):
+        index = np.unravel_index(best[k], delta.shape[1:])
+        route = move(state.routes[k], *(int(x) for x in index))
+        if route_length(state.instance, k, route) < state.length[k] - EPS and state.fits(k, route):
+            state.set_route(int(k), route)
+            improved = True
+    return improved
+
+
+# -- moves that change loads (scored on the whole-plan objective) ------------------
+def _unserved(state: PolishState) -> np.ndarray:
+    """Targets on no route and not tabu, ascending."""
+    out = np.zeros(state.instance.num_targets, dtype=bool)
+    for route in state.routes:
+        out[route] = True
+    if state.tabu.size:
+        out |= state.tabu
+    return np.flatnonzero(~out)
+
+
+def _usage_rate(instance: Instance) -> np.ndarray:
+    """1 / Q_k, 0 for an unbounded capacity: usage per unit of load; # [K]."""
+    return np.where(np.isinf(instance.capacity), 0.0, 1.0 / instance.capacity)
+
+
+def _best_over_unserved(state: PolishState, score) -> tuple[int, int, int] | None:
+    """The (UAV, position, target) of the largest positive ``score(u)`` (# [K, A, U] gains for the
+    unserved targets ``u``, -inf where infeasible), scored in chunks of the unserved targets."""
+    free = _unserved(state)
+    if free.size == 0:
+        return None
+    nodes, _ = state.padded()
+    best, where = EPS, None
+    for chunk in np.array_split(free, -(-free.size * nodes.size // _INSERT_CHUNK)):
+        gain = score(chunk[None, None, :])  # [K, A, U]
+        top = int(gain.argmax())
+        if gain.flat[top] > best:
+            k, a, c = np.unravel_index(top, gain.shape)
+            best, where = float(gain.flat[top]), (int(k), int(a), int(chunk[c]))
+    return where
+
+
+def insert(state: PolishState) -> bool:
+    """Insert the unserved target with the best objective gain at its cheapest feasible place; True if one."""
+    inst = state.instance
+    nodes, counts = state.padded()  # [K, P]
+    p = nodes.shape[1]
+    # A route flies start -> targets -> end; an empty one counts the edge start -> end as its tour.
+    tour = np.where(counts > 0, state.length, _distance(inst, nodes[:, 0], nodes[:, 1]))[:, None, None]  # [K, 1, 1]
+    a, b = nodes[:, :-1, None], nodes[:, 1:, None]  # edges (x_e, x_{e+1}); [K, P-1, 1]
+    edge = np.arange(p - 1)[None, :, None] <= counts[:, None, None]  # [K, P-1, 1], a real edge
+
+    def score(u: np.ndarray) -> np.ndarray:  # u # [1, 1, U]
+        new_length = tour + _distance(inst, a, u) + _distance(inst, u, b) - _distance(inst, a, b)  # [K, P-1, U]
+        fits = edge & (new_length <= inst.range[:, None, None] + TOLERANCE)
+        fits &= state.load[:, None, None] + inst.demand[u] <= inst.capacity[:, None, None] + TOLERANCE
+        change = _usage_rate(inst)[:, None, None] * inst.demand[u]
+        gain = inst.prize[u] - inst.alpha * (new_length - state.length[:, None, None])
+        return np.where(fits, gain - inst.beta * _balance_change(state, change), -np.inf)
+
+    best = _best_over_unserved(state, score)
+    if best is None:
+        return False
+    k, e, target = best
+    return _apply_if_better(state, k, [*state.routes[k][:e], target, *state.routes[k][e:]])
+
+
+def swap(state: PolishState) -> bool:
+    """Replace a served target by an unserved one in its place, the best gain over all UAVs; True if one."""
+    inst = state.instance
+    nodes, counts = state.padded()  # [K, P]
+    p = nodes.shape[1]
+    real = (np.arange(1, p - 1)[None, :] <= counts[:, None])[:, :, None]  # [K, P-2, 1]
+    a, v, b = nodes[:, :-2, None], nodes[:, 1:-1, None], nodes[:, 2:, None]  # [K, P-2, 1]
+    v = np.where(real, v, 0)  # padding read as target 0, masked below
+    if not real.any():
+        return False
+
+    def score(u: np.ndarray) -> np.ndarray:  # u # [1, 1, U]
+        delta = _distance(inst, a, u) + _distance(inst, u, b) - _distance(inst, a, v) - _distance(inst, v, b)
+        fits = real & (state.length[:, None, None] + delta <= inst.range[:, None, None] + TOLERANCE)
+        load = state.load[:, None, None] - inst.demand[v] + inst.demand[u]  # [K, P-2, U]
+        fits &= load <= inst.capacity[:, None, None] + TOLERANCE
+        change = _usage_rate(inst)[:, None, None] * (inst.demand[u] - inst.demand[v])
+        gain = inst.prize[u] - inst.prize[v] - inst.alpha * delta
+        return np.where(fits, gain - inst.beta * _balance_change(state, change), -np.inf)
+
+    best = _best_over_unserved(state, score)
+    if best is None:
+        return False
+    k, position, target = best
+    route = list(state.routes[k])
+    route[position] = target
+    return _apply_if_better(state, k, route)
+
+
+def remove(state: PolishState) -> bool:
+    """Drop the served target whose removal raises the objective most; True if one was dropped."""
+    inst = state.instance
+    nodes, counts = state.padded()  # [K, P]
+    if counts.max() == 0:
+        return False
+    p = nodes.shape[1]
+    real = np.arange(1, p - 1)[None, :] <= counts[:, None]  # [K, P-2], a target at position i
+    before, here, after = nodes[:, :-2], nodes[:, 1:-1], nodes[:, 2:]
+    target = np.where(real, here, 0)  # padding read as target 0, masked below
+    saved = _distance(inst, before, here) + _distance(inst, here, after) - _distance(inst, before, after)
+    new_length = np.where(counts[:, None] == 1, 0.0, state.length[:, None] - saved)  # a lone target: 0
+    change = -_usage_rate(inst)[:, None] * inst.demand[target]
+    gain = -inst.prize[target] + inst.alpha * (state.length[:, None] - new_length)
+    gain -= inst.beta * _balance_change(state, change)
+    gain = np.where(real, gain, -np.inf)  # [K, P-2]
+    top = int(gain.argmax())
+    if gain.flat[top] <= EPS:
+        return False
+    k, position = np.unravel_index(top, gain.shape)
+    route = state.routes[k][:position] + state.routes[k][position + 1 :]
+    return _apply_if_better(state, int(k), route)
+
+
+def _apply_if_better(state: PolishState, k: int, route: list[int]) -> bool:
+    """Set UAV k's route to ``route`` when it fits and raises the objective (recomputed exactly)."""
+    if not state.fits(k, route):
+        return False
+    before = state.objective()
+    old = state.routes[k]
+    state.set_route(k, route)
+    if state.objective() > before + EPS:
+        return True
+    state.set_route(k, old)
+    return False
