@@ -289,20 +289,10 @@ class CactTask(TaskBase):
 def train_cact(
     config: CactTrainConfig, out_dir: str | Path, resume: bool = True, progress: bool = True, command: str = ""
 ) -> CactResult:
-    """Run (or resume) C-ACT Phases 0, II and III; write ``latest.pt``, ``best.pt``, ``log.csv``, ``config.json``.
+    """Run (or resume) C-ACT Phases 0, II and III (:class:`CactTask`) in the run folder ``out_dir``.
 
-    Parameters
-    ----------
-    config
-        The run (:class:`~models.neural.cact_config.CactTrainConfig`).
-    out_dir
-        Run directory (:mod:`.training.rundir`).
-    resume
-        Continue from ``out_dir/latest.pt`` when it exists (up to ``config.steps``).
-    progress
-        Show a tqdm progress bar.
-    command
-        The command line that started the run (for the manifest).
+    ``config`` is a :class:`~models.neural.cact_config.CactTrainConfig`; the other arguments are
+    those of :func:`.training.loop.run`. Returns the stopped run with both trained networks.
     """
     task = CactTask(config)
     result = run(task, out_dir, resume, progress, command)

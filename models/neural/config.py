@@ -73,11 +73,13 @@ class PolicyConfig:
     num_layers: int = 3
     num_heads: int = 8
     d_ff: int = 512
+    #: The encoder's sizes above, each at least 1.
+    sizes: ClassVar[tuple[str, ...]] = ("d_model", "num_layers", "num_heads", "d_ff")
     tanh_clip: float = 10.0
     range_cap: float = 16.0
 
     def __post_init__(self) -> None:
-        require_positive(self, ("d_model", "num_layers", "num_heads", "d_ff"))
+        require_positive(self, self.sizes)
         if self.d_model % self.num_heads:
             raise ValueError("d_model must be a multiple of num_heads.")
         if not (self.tanh_clip > 0 and self.range_cap > 0):

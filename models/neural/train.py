@@ -195,20 +195,11 @@ class RouterTask(TaskBase):
 def train_router(
     config: RouterTrainConfig, out_dir: str | Path, resume: bool = True, progress: bool = True, command: str = ""
 ) -> TrainResult:
-    """Train (or resume training) the routing policy; write checkpoints and ``log.csv`` to ``out_dir``.
+    """Train (or resume training) the routing policy (:class:`RouterTask`) in the run folder ``out_dir``.
 
-    Parameters
-    ----------
-    config
-        The run (see :class:`~models.neural.config.RouterTrainConfig`).
-    out_dir
-        Run directory (:mod:`.training.rundir`).
-    resume
-        Continue from ``out_dir/latest.pt`` when it exists (up to ``config.steps``).
-    progress
-        Show a tqdm progress bar (process 0 only).
-    command
-        The command line that started the run (for the manifest).
+    ``config`` is a :class:`~models.neural.config.RouterTrainConfig`; the other arguments are those
+    of :func:`.training.loop.run` (checkpoints, ``log.csv``, resume). Returns the stopped run with
+    the trained policy.
     """
     task = RouterTask(config)
     result = run(task, out_dir, resume, progress, command)
