@@ -31,13 +31,14 @@ SMOKE = CONFIGS / "router_smoke.json"
 @pytest.mark.parametrize("name", sorted(p.name for p in CONFIGS.glob("router*.json")))
 def test_config_files_map_one_to_one_onto_the_dataclass(name):
     """Each router config loads, keeps the paper's architecture (128 / 3 layers / 8 heads), N_aug = 8 and
-    lr 1e-4 (1e-5 in the decay runs), and round-trips."""
+    lr 1e-4 (1e-5 in the decay runs, 3e-4 / 3e-5 in the supervised run and its fine-tuning), and round-trips."""
     raw = read_config(CONFIGS / name)
     config = load_config(CONFIGS / name)
     assert config.to_dict() == raw
     assert (config.policy.d_model, config.policy.num_layers, config.policy.num_heads) == (128, 3, 8)
     assert config.num_augmentations == 8 and config.max_grad_norm == 1.0
-    assert config.lr == (1e-5 if "decay" in name else 1e-4)  # the decay runs fine-tune at a tenth
+    own = {"router_supervised.json": 3e-4, "router_sl_finetune.json": 3e-5}  # issue 16's two phases
+    assert config.lr == own.get(name, 1e-5 if "decay" in name else 1e-4)  # the decay runs fine-tune at a tenth
 
 
 @pytest.mark.parametrize(

@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import asdict, dataclass, field, fields
+from enum import StrEnum
 from pathlib import Path
 from typing import ClassVar, TypeVar
 
@@ -26,6 +27,7 @@ from ..generate import check_range
 __all__ = [
     "DEVICES",
     "PolicyConfig",
+    "RouterPhase",
     "RouterTrainConfig",
     "SubproblemConfig",
     "TrainConfig",
@@ -227,6 +229,15 @@ class TrainConfig:
         return cls.from_dict(read_config(path))
 
 
+class RouterPhase(StrEnum):
+    """What a router run's steps learn from (:attr:`RouterTrainConfig.phase`)."""
+
+    #: POMO (Section 4.5, Phase I; Eq. (34)): REINFORCE on its own samples, the shared baseline.
+    POMO = "pomo"
+    #: Teacher forcing on PyVRP's tours (:mod:`.supervised`, issue 16): cross-entropy of the labels.
+    SUPERVISED = "supervised"
+
+
 @dataclass(frozen=True)
 class RouterTrainConfig(TrainConfig):
     """POMO training of the routing policy (Section 4.5, Phase I; Eq. (34)).
@@ -261,6 +272,11 @@ class RouterTrainConfig(TrainConfig):
         weight makes tour length a signal of its own. Validation, POMO's
         choice of the best rollout and inference always use the instance's
         objective (weight 1).
+    phase
+        ``pomo`` (the default) or ``supervised`` (:class:`RouterPhase`).
+    teacher_data, teacher_size
+        The supervised phase's teacher data set (a folder of ``uavplan teacher``)
+        and how many of its rows to use (0: all); unused by POMO.
 
     The optimiser, schedule, seed and device fields are :class:`TrainConfig`'s
     (here validation scores 256 sub-problems by greedy decoding every 100 steps).
@@ -277,6 +293,9 @@ class RouterTrainConfig(TrainConfig):
     chunks: int = 1
     length_weight: float = 1.0
     init_weights: str = ""
+    phase: RouterPhase = RouterPhase.POMO
+    teacher_data: str = ""
+    teacher_size: int = 0
     val_size: int = 256
     val_every: int = 100
     checkpoint_every: int = 25
@@ -287,6 +306,13 @@ class RouterTrainConfig(TrainConfig):
         require_positive(self, ("chunks",))
         if not (math.isfinite(self.length_weight) and self.length_weight >= 0):
             raise ValueError("length_weight must be finite and >= 0.")
+        if self.phase not in set(RouterPhase):
+            raise ValueError(f"phase must be one of {', '.join(RouterPhase)}.")
+        object.__setattr__(self, "phase", RouterPhase(self.phase))
+        if self.phase is RouterPhase.SUPERVISED and not self.teacher_data:
+            raise ValueError("phase 'supervised' needs teacher_data (a folder of `uavplan teacher`).")
+        if self.teacher_size < 0:
+            raise ValueError("teacher_size must be >= 0.")
 
 
 def build_nested(cls, raw: dict, parts: dict):

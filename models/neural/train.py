@@ -31,7 +31,7 @@ from torch.nn.parallel import DistributedDataParallel
 
 from .augment import augment
 from .checkpoint import Checkpoint, load_weights, save_weights
-from .config import RouterTrainConfig
+from .config import RouterPhase, RouterTrainConfig
 from .decode import Greedy, Sampling
 from .device import resolve_device
 from .features import Subproblem, SubproblemBatch, build_batch, normalise
@@ -145,6 +145,11 @@ class RouterTask(TaskBase):
             self.policy.load_state_dict(start.state_dict())
         self.model: torch.nn.Module = self.policy
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=config.lr)
+        self.teacher = None
+        if config.phase is RouterPhase.SUPERVISED:  # the teacher's tours, read once
+            from .supervised import TeacherTours
+
+            self.teacher = TeacherTours.read(config.teacher_data, config.teacher_size)
 
     def load_state(self, model: dict, optimizer: dict) -> None:
         """Restore the policy and the optimiser."""
@@ -172,6 +177,13 @@ class RouterTask(TaskBase):
         (less padding) whose gradients are summed: the same step.
         """
         config = self.config
+        if self.teacher is not None:  # the supervised phase: minus the cross-entropy, so that higher is better
+            from .supervised import size_parts, supervised_step
+
+            rows = self.teacher.rows(step, config.batch_size, config.seed, rank, world)
+            parts = size_parts(self.teacher, rows, config.chunks)
+            views = config.num_augmentations
+            return -supervised_step(self.model, self.optimizer, self.teacher, parts, views, config.max_grad_norm)
         rng = np.random.default_rng([config.seed, step, rank])
         subs = draw_subproblems(config.data, config.batch_size, rng)
         generator = torch.Generator(self.device).manual_seed(int(rng.integers(2**62)))

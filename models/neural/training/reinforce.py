@@ -28,6 +28,7 @@ __all__ = [
     "RolloutBaseline",
     "clip_and_step",
     "gradient_step",
+    "imitation_loss",
     "reinforce_loss",
     "rollout_advantage",
     "shared_baseline",
@@ -44,6 +45,17 @@ def reinforce_loss(advantage: torch.Tensor, log_prob: torch.Tensor, rollouts: in
     """
     weighted = advantage * log_prob
     return -weighted.mean() if rollouts is None else -(weighted.sum() / rollouts)
+
+
+def imitation_loss(log_prob: torch.Tensor, labels: int) -> torch.Tensor:
+    """``-1/labels sum log_prob``: the cross-entropy per label of teacher forcing (the supervised phase).
+
+    ``log_prob`` is # [rows], each row's summed log-probability of its teacher's
+    actions under the masked policy; ``labels`` the number of actions over the
+    whole step (a step back-propagated in chunks passes the step's count, so
+    the chunks' gradients sum to the whole step's).
+    """
+    return -(log_prob.sum() / labels)
 
 
 def shared_baseline(reward: torch.Tensor) -> torch.Tensor:
