@@ -1,6 +1,9 @@
-"""Database operations of the service; each public function is one transaction and commits it.
+"""Database operations of the service: the one module that reads and writes the tables.
 
-Routes call these and never commit themselves.
+Each public function is one transaction and commits it (reads take a fresh snapshot). Routes, the
+worker and the progress, webhook and waiter threads call these and never touch a session's
+queries or commits themselves; stored JSON comes back typed (:class:`app.schemas.MissionResult`,
+:class:`app.schemas.MissionCreate`).
 """
 
 from __future__ import annotations
@@ -14,46 +17,56 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
 
-from sqlalchemy import func, select, update
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy import and_, func, or_, select, update
+from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
 from models.hashing import file_sha256  # re-exported: the one file digest
 
-from .schemas import MissionCreate
+from .schemas import MissionCreate, MissionResult
 from .tables import ApiKey, Job, Mission, ModelVersion, PlanResult, TrainingRun, WorkerBeat, new_id
 
 __all__ = [
     "ANYONE",
     "SHIPPED_FILES",
+    "Claim",
     "ClientKeyExists",
     "IdempotencyConflict",
     "Outcome",
     "Overloaded",
+    "PlanningJob",
     "TrainedVersion",
     "activate",
     "active_model",
     "add_api_key",
     "allocator_validation_set_key",
     "beat",
+    "claim_job",
     "client_of_key",
     "create_training_run",
     "drop_worker",
+    "fail_job",
     "file_sha256",
+    "finish_mission",
     "finish_training_run",
     "finished_missions",
     "get_mission",
+    "get_training_run",
     "has_api_keys",
+    "job_subject",
     "key_sha256",
     "list_api_keys",
     "list_missions",
     "list_model_versions",
     "live_workers",
+    "mission_request",
     "queued_plans",
     "register_shipped_weights",
+    "renew_lease",
     "revoke_api_key",
     "set_callback",
     "set_progress",
+    "start_planning",
     "submit_mission",
     "validation_set_key",
 ]
@@ -143,14 +156,24 @@ def _visible(owner):
     return True if owner is ANYONE else Mission.owner == owner
 
 
-def get_mission(session: Session, mission_id: str, owner=ANYONE) -> tuple[Mission, PlanResult | None] | None:
-    """The mission and its plan (None while unfinished), or None when there is no such mission of
+def _result(plan: PlanResult | None) -> MissionResult | None:
+    """A stored plan's summary, typed (every summary stored so far reads: :class:`MissionResult`)."""
+    return MissionResult.model_validate(plan.summary) if plan is not None else None
+
+
+def mission_request(mission: Mission) -> MissionCreate:
+    """A stored mission's request, typed: the one place the stored request JSON is parsed."""
+    return MissionCreate.model_validate(mission.request)
+
+
+def get_mission(session: Session, mission_id: str, owner=ANYONE) -> tuple[Mission, MissionResult | None] | None:
+    """The mission and its result (None while unfinished), or None when there is no such mission of
     client ``owner`` (:data:`ANYONE`: of any client)."""
     session.rollback()  # a fresh snapshot: see what workers committed since
     mission = session.get(Mission, mission_id)
     if mission is None or (owner is not ANYONE and mission.owner != owner):
         return None
-    return mission, session.get(PlanResult, mission_id)
+    return mission, _result(session.get(PlanResult, mission_id))
 
 
 def set_progress(session: Session, mission_id: str, progress: dict) -> None:
@@ -176,7 +199,7 @@ def finished_missions(session: Session, mission_ids: list[str]) -> list[str]:
 
 def list_missions(
     session: Session, skip: int, limit: int, owner=ANYONE
-) -> tuple[list[tuple[Mission, PlanResult | None]], int]:
+) -> tuple[list[tuple[Mission, MissionResult | None]], int]:
     """A page of client ``owner``'s missions (:data:`ANYONE`: everyone's), newest first, and their count."""
     count = session.scalar(select(func.count()).select_from(Mission).where(_visible(owner))) or 0
     rows = session.execute(
@@ -187,7 +210,7 @@ def list_missions(
         .offset(skip)
         .limit(limit)
     ).all()
-    return [(m, p) for m, p in rows], count
+    return [(m, _result(p)) for m, p in rows], count
 
 
 def active_model(session: Session, kind: str = "router") -> ModelVersion | None:
@@ -394,6 +417,167 @@ def finish_training_run(
 
 def now() -> float:
     return time.time()
+
+
+# -- jobs (the workers) ------------------------------------------------------------------
+@dataclass(frozen=True)
+class Claim:
+    """A job claimed by a worker: its id, the claim's fencing token, its kind and its attempt number."""
+
+    job_id: int
+    token: str
+    kind: str
+    attempts: int
+
+
+def _claimable(now: float):
+    return or_(Job.status == "queued", and_(Job.status == "running", Job.lease_until < now))
+
+
+def claim_job(session: Session, worker: str, lease_s: float) -> Claim | None:
+    """Claim the oldest job that is queued or whose lease ran out for ``worker``, with a lease of
+    ``lease_s`` seconds and a fresh token; None when there is none or another worker won the race.
+
+    One transaction: ``SELECT ... FOR UPDATE SKIP LOCKED`` (PostgreSQL: concurrent workers skip each
+    other's rows), then an ``UPDATE ... WHERE`` on the same state, the atomic claim on SQLite.
+    """
+    now = time.time()
+    try:
+        query = select(Job.id, Job.kind, Job.attempts).where(_claimable(now)).order_by(Job.created_at, Job.id)
+        row = session.execute(query.limit(1).with_for_update(skip_locked=True)).first()
+        if row is None:
+            session.rollback()
+            return None
+        token = new_id()
+        result = session.execute(
+            update(Job)
+            .where(Job.id == row.id, _claimable(now))
+            .values(
+                status="running",
+                worker=worker,
+                claim_token=token,
+                lease_until=now + lease_s,
+                heartbeat_at=now,
+                attempts=Job.attempts + 1,
+            )
+        )
+        if result.rowcount != 1:
+            session.rollback()
+            return None
+        session.commit()
+    except OperationalError:  # SQLite: another writer got there first; try again later
+        session.rollback()
+        return None
+    return Claim(row.id, token, row.kind, row.attempts + 1)
+
+
+def renew_lease(session: Session, claim: Claim, lease_s: float) -> bool:
+    """Renew the lease of ``claim``'s job by ``lease_s`` seconds; False once the job is no longer its."""
+    now = time.time()
+    result = session.execute(
+        update(Job)
+        .where(Job.id == claim.job_id, Job.claim_token == claim.token, Job.status == "running")
+        .values(lease_until=now + lease_s, heartbeat_at=now)
+    )
+    session.commit()
+    return result.rowcount == 1
+
+
+def job_subject(session: Session, job_id: int) -> str:
+    """``mission <id>`` or ``training run <id>`` of a job, for the log (``?`` when it is gone)."""
+    job = session.get(Job, job_id)
+    if job is None:
+        return "?"
+    return f"mission {job.mission_id}" if job.mission_id is not None else f"training run {job.training_run_id}"
+
+
+@dataclass(frozen=True)
+class PlanningJob:
+    """A planning job as it starts: its mission, the request, when it was created (epoch seconds)
+    and the active model versions of that moment (None: no active version of that kind)."""
+
+    mission_id: str
+    request: MissionCreate
+    created_at: float
+    router: ModelVersion | None
+    allocator: ModelVersion | None
+
+
+def start_planning(session: Session, job_id: int) -> PlanningJob:
+    """Mark the mission of planning job ``job_id`` running and read, once, what it plans with."""
+    job = session.get(Job, job_id)
+    if job is None or job.mission_id is None:
+        raise ValueError(f"job {job_id} is not a planning job.")
+    mission = session.get(Mission, job.mission_id)
+    if mission is None:
+        raise ValueError(f"job {job_id}'s mission {job.mission_id} does not exist.")
+    started = PlanningJob(
+        mission.id, mission_request(mission), mission.created_at, active_model(session, "router"),
+        active_model(session, "allocator"),
+    )  # fmt: skip
+    mission.status = "running"
+    session.commit()
+    return started
+
+
+def _end_job(session: Session, claim: Claim, status: str) -> bool:
+    """End ``claim``'s job with ``status`` (in the open transaction); False when it is no longer its."""
+    result = session.execute(
+        update(Job)
+        .where(Job.id == claim.job_id, Job.claim_token == claim.token)
+        .values(status=status, lease_until=None)
+    )
+    return result.rowcount == 1
+
+
+def finish_mission(session: Session, claim: Claim, mission_id: str, result: MissionResult) -> bool:
+    """Store ``result`` as mission ``mission_id``'s plan and end it and its job done, in one
+    transaction; False (nothing written) when the job is no longer ``claim``'s."""
+    if not _end_job(session, claim, "done"):
+        session.rollback()
+        return False
+    session.add(PlanResult(mission_id=mission_id, summary=result.model_dump(mode="json"), routes=result.routes))
+    session.execute(
+        update(Mission)
+        .where(Mission.id == mission_id)
+        .values(status="done", finished_at=time.time(), model_version_id=result.model_version_id)
+    )
+    session.commit()
+    return True
+
+
+def fail_job(session: Session, claim: Claim, code: str, error: str) -> str | None:
+    """End ``claim``'s job and its mission (``error_code`` ``code``) or training run as failed with the
+    one-line ``error``, in one transaction. Returns the mission's id (None: a training run, or the job
+    is no longer ``claim``'s and nothing was written)."""
+    if not _end_job(session, claim, "failed"):
+        session.rollback()
+        return None
+    job = session.get(Job, claim.job_id)
+    if job is None:
+        session.rollback()
+        return None
+    mission_id, run_id = job.mission_id, job.training_run_id
+    if mission_id is not None:
+        session.execute(
+            update(Mission)
+            .where(Mission.id == mission_id)
+            .values(status="failed", error=error, error_code=code, finished_at=time.time())
+        )
+    if run_id is not None:
+        session.execute(
+            update(TrainingRun)
+            .where(TrainingRun.id == run_id)
+            .values(status="failed", error=error, finished_at=time.time())
+        )
+    session.commit()
+    return mission_id
+
+
+def get_training_run(session: Session, run_id: int) -> TrainingRun | None:
+    """Training run ``run_id`` as committed now, or None."""
+    session.rollback()  # a fresh snapshot: see what workers committed since
+    return session.get(TrainingRun, run_id)
 
 
 # -- client keys -----------------------------------------------------------------------

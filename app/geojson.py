@@ -15,7 +15,7 @@ import itertools
 
 from shapely.geometry import LineString, MultiLineString, Point, mapping
 
-from .schemas import MissionCreate
+from .schemas import MissionCreate, MissionResult
 
 __all__ = ["GEOJSON_MEDIA_TYPE", "routes_geojson", "split_at_antimeridian"]
 
@@ -26,7 +26,7 @@ def _xy(p) -> tuple[float, float]:
     return (p.lon, p.lat)
 
 
-def routes_geojson(request: MissionCreate, summary: dict) -> dict:
+def routes_geojson(request: MissionCreate, result: MissionResult) -> dict:
     """One LineString per UAV (start base -> its targets -> end base, around the zones), one Point per
     target, then one feature per no-fly zone."""
     from .airspace_io import zone_features
@@ -35,20 +35,22 @@ def routes_geojson(request: MissionCreate, summary: dict) -> dict:
     targets = {t.id: t for t in request.targets}
     flown_by: dict[str, str] = {}
     features = []
-    for uav, fig in zip(request.fleet, summary["uavs"], strict=True):
-        start, end = uav.start or request.depot, uav.end or request.depot
-        flown = fig.get("path") or [_xy(start), *(_xy(targets[i]) for i in fig["targets"]), _xy(end)]
+    for (start, end), uav in zip(request.bases(), result.uavs, strict=True):
+        flown = uav.path or [_xy(start), *(_xy(targets[i]) for i in uav.targets), _xy(end)]
         parts = split_at_antimeridian([tuple(p) for p in flown])
         line = LineString(parts[0]) if len(parts) == 1 else MultiLineString(parts)
-        flown_by.update(dict.fromkeys(fig["targets"], uav.id))
-        properties = {k: fig[k] for k in ("uav_id", "distance_km", "load", "prize", "capacity", "range_km", "usage")}
-        features.append(
-            {
-                "type": "Feature",
-                "geometry": _plain(mapping(line)),
-                "properties": {**properties, "targets": fig["targets"]},
-            }
-        )
+        flown_by.update(dict.fromkeys(uav.targets, uav.uav_id))
+        properties = {
+            "uav_id": uav.uav_id,
+            "distance_km": uav.distance_km,
+            "load": uav.load,
+            "prize": uav.prize,
+            "capacity": uav.capacity,
+            "range_km": uav.range_km,
+            "usage": uav.usage,
+            "targets": uav.targets,
+        }
+        features.append({"type": "Feature", "geometry": _plain(mapping(line)), "properties": properties})
     for target in request.targets:
         uav_id = flown_by.get(target.id)
         properties = {

@@ -117,7 +117,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 def _openapi(app: FastAPI) -> dict:
     """The OpenAPI schema with this service's configured limits and served planners in it."""
     if app.openapi_schema is None:
-        from .planning import served_planners
+        from models.planners import served_planners
 
         cfg = app.state.settings
         schema = get_openapi(title=app.title, version=app.version, summary=app.summary, routes=app.routes)

@@ -56,8 +56,8 @@ def _xy(point) -> np.ndarray:
 def mission_frame(request: MissionCreate) -> Frame:
     """The planning frame of :func:`app.planning.plan_mission`: over the depot, targets and bases."""
     points = [_xy(request.depot), *(_xy(t) for t in request.targets)]
-    points += [_xy(uav.start or request.depot) for uav in request.fleet]
-    points += [_xy(uav.end or request.depot) for uav in request.fleet]
+    points += [_xy(start) for start, _ in request.bases()]
+    points += [_xy(end) for _, end in request.bases()]
     return make_frame(np.array(points))
 
 

@@ -8,54 +8,35 @@ Runs in a worker, never on the request path. The default planner is :data:`DEFAU
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
-from models.problem import Instance, Plan, violations
+from models.planners import build_planner, planner_spec, resolve
+from models.problem import Instance, Plan, evaluate, violations
 from models.repair import repair_routes
 
-from .geo import RANGE_MARGIN, fit_ranges, geodesic_m, make_frame, route_lonlat
-from .no_fly import MissionAirspace, mission_airspace
-from .schemas import MissionCreate
+from .geo import RANGE_MARGIN, fit_ranges, geodesic_m, route_lonlat
+from .no_fly import MissionAirspace, mission_airspace, mission_frame
+from .schemas import MissionCreate, MissionResult, ModelVersionRef, UAVResult, UnservedReason, UnservedTarget
 
 __all__ = [
     "DEFAULT_PLANNER",
-    "LEARNED_ALLOCATION",
-    "PlanOutcome",
     "VersionFile",
     "choose_planner",
     "plan_mission",
     "planner_time_limit",
-    "served_planners",
 ]
-
-#: Registered planners the service does not run: the research ablations, tied to their own weights
-#: files, and the learned allocator's heuristic reference.
-_NOT_SERVED = ("mcts+trans-nocurr", "mcts+trans-nova", "insertion+trans")
-
-
-def served_planners() -> list[str]:
-    """The planner names a mission may ask for."""
-    from models.planners import planner_names
-
-    return [name for name in planner_names() if name not in _NOT_SERVED]
-
 
 #: The best planner measured so far at every size of docs/benchmarks.md: ``auto`` is ``pyvrp`` on
 #: small missions and the decomposition planner on large ones (models/planners/auto.py).
 DEFAULT_PLANNER = "auto"
-#: The classical planner a learned one falls back to when no router weights exist.
-_FALLBACK_ROUTER = "ortools"
-#: The planners with the learned allocator (and the learned router), and the learned-router
-#: planner with k-means allocation each falls back to when no allocator version is active.
-LEARNED_ALLOCATION = {
-    "greedy+trans": "kmeans+trans",
-    "mcts+trans": "kmeans+trans",
-    "mcts+trans-greedy": "kmeans+trans-greedy",
-}
+
+
+_V = TypeVar("_V")
 
 
 @dataclass(frozen=True)
@@ -67,73 +48,60 @@ class VersionFile:
     path: Path
 
 
-@dataclass(frozen=True)
-class PlanOutcome:
-    """What a worker stores: the summary (JSON), routes as target ids per UAV id, and the version that
-    planned it (``model_version_id``: the allocator's for the learned-allocation planners, the router's
-    for ``<allocation>+trans``, None when no learned model ran)."""
-
-    summary: dict
-    routes: dict[str, list[str]]
-    model_version_id: int | None = None
-
-
 def planner_time_limit(time_budget_s: float, overhead_s: float) -> float:
     """Seconds the planner gets: the budget less the stated overhead, never under half the budget."""
     return max(time_budget_s - overhead_s, time_budget_s / 2)
 
 
+def _at_hand(router: _V | None, allocator: _V | None) -> dict[str, _V]:
+    """The model versions at hand, by kind (a kind without one is left out)."""
+    return {kind: v for kind, v in (("router", router), ("allocator", allocator)) if v is not None}
+
+
 def choose_planner(requested: str | None, router: object | None, allocator: object | None = None) -> str:
-    """The planner that will run: the requested one, or :data:`DEFAULT_PLANNER`.
+    """The planner that will run: the requested one (or :data:`DEFAULT_PLANNER`), or the registry's
+    fallback for it when a learned model it needs is not at hand (:func:`models.planners.resolve`:
+    ``mcts+trans`` without an allocator runs ``kmeans+trans``, and without a router ``kmeans+ortools``).
 
-    ``router`` and ``allocator`` are the weights at hand (None: none). A learned-allocation planner
-    (``mcts+trans``, ``greedy+trans``, ``mcts+trans-greedy``) without an allocator or a router falls
-    back to k-means allocation with the learned router (:data:`LEARNED_ALLOCATION`); a learned-router
-    planner without a router to the same allocation with OR-Tools routing.
+    ``router`` and ``allocator`` are the versions at hand (None: none).
     """
-    name = requested or DEFAULT_PLANNER
-    if name in LEARNED_ALLOCATION:
-        if allocator is not None and router is not None:
-            return name
-        name = LEARNED_ALLOCATION[name]
-    if "+trans" in name and router is None:
-        return name.split("+")[0] + "+" + _FALLBACK_ROUTER
-    return name
+    return resolve(requested or DEFAULT_PLANNER, _at_hand(router, allocator))
 
 
-def _planner(name: str, router: VersionFile | None, allocator: VersionFile | None, device: str):
-    from models.planners import get_planner
+def _silent(phase: str, best_objective: float | None = None) -> None:
+    """The progress report of a caller that does not listen."""
 
-    if "+trans" not in name:
-        return get_planner(name)
-    if name in LEARNED_ALLOCATION:  # torch is imported here and below only
-        from models.neural.alloc_planners import GreedyAllocPlanner, MCTSPlanner
 
-        planner_cls = MCTSPlanner if name.startswith("mcts+") else GreedyAllocPlanner
-        return planner_cls(
-            name=name,
-            pomo=name.endswith("+trans"),
-            allocator_weights=allocator.path,
-            router_weights=router.path,
-            device=device,
+@dataclass(frozen=True)
+class _Ground:
+    """A request's points and figures as arrays: WGS84 [lon, lat] degrees, metres, the client's units."""
+
+    depot: np.ndarray  # [2]
+    targets: np.ndarray  # [N, 2]
+    starts: np.ndarray  # [K, 2], each UAV's start base (the depot by default)
+    ends: np.ndarray  # [K, 2]
+    prize: np.ndarray  # [N]
+    demand: np.ndarray  # [N]
+    capacity: np.ndarray  # [K]
+    range_m: np.ndarray  # [K]
+
+    @classmethod
+    def of(cls, request: MissionCreate) -> _Ground:
+        bases = request.bases()
+        return cls(
+            depot=np.array([request.depot.lon, request.depot.lat]),
+            targets=np.array([[t.lon, t.lat] for t in request.targets], dtype=float).reshape(-1, 2),
+            starts=np.array([[s.lon, s.lat] for s, _ in bases]),
+            ends=np.array([[e.lon, e.lat] for _, e in bases]),
+            prize=np.array([t.prize for t in request.targets], dtype=float),
+            demand=np.array([t.demand for t in request.targets], dtype=float),
+            capacity=np.array([u.capacity for u in request.fleet], dtype=float),
+            range_m=np.array([u.range_km * 1000.0 for u in request.fleet]),
         )
-    from models.neural import TransformerRouter
-    from models.planners.allocation import KMeansAllocator, RandomAllocator
-    from models.planners.hierarchical import AllocateThenRoute
 
-    allocation, routing = name.split("+")
-    alloc = KMeansAllocator() if allocation == "kmeans" else RandomAllocator()
-    return AllocateThenRoute(
-        alloc, TransformerRouter(name=routing, pomo=routing == "trans", weights=router.path, device=device)
-    )
-
-
-def _versions_used(name: str, router: VersionFile | None, allocator: VersionFile | None) -> dict[str, VersionFile]:
-    """The model versions planner ``name`` plans with, by kind; the planning one (recorded on the
-    mission) first."""
-    if name in LEARNED_ALLOCATION:
-        return {"allocator": allocator, "router": router}
-    return {"router": router} if "+trans" in name else {}
+    def line(self, k: int, route: Sequence[int]) -> np.ndarray:
+        """UAV k's straight polyline: start base -> the route's targets -> end base, [S, 2]."""
+        return route_lonlat(self.starts[k], self.targets, self.ends[k], route)
 
 
 def plan_mission(
@@ -145,48 +113,44 @@ def plan_mission(
     router: VersionFile | None = None,
     allocator: VersionFile | None = None,
     device: str = "auto",
+    queued_s: float = 0.0,
     on_progress: Callable[[str, float | None], None] | None = None,
-) -> PlanOutcome:
+) -> MissionResult:
     """Plan ``request``; every route fits its UAV's capacity and, measured geodesically, its range.
 
     ``router`` and ``allocator`` are the model versions at hand (their files exist); the learned
-    planners run on ``device`` (``auto``: CUDA when available). ``on_progress(phase, best_objective)``
-    hears the phases (projection, planning, checks) and, from planners that report it (``decompose``,
-    ``auto``), the best objective so far.
+    planners run on ``device`` (``auto``: CUDA when available). ``queued_s``: the seconds the
+    mission waited for a worker (reported in its timings). ``on_progress(phase, best_objective)``
+    hears the phases (projection, planning, checks) and, from planners that report it
+    (``decompose``, ``auto``), the best objective so far.
     """
-    report = on_progress or (lambda phase, best=None: None)
+    report = on_progress or _silent
     report("projection", None)
     t0 = time.perf_counter()
-    targets = np.array([[t.lon, t.lat] for t in request.targets], dtype=float).reshape(-1, 2)
-    depot = np.array([request.depot.lon, request.depot.lat])
-    starts = np.array([[(u.start or request.depot).lon, (u.start or request.depot).lat] for u in request.fleet])
-    ends = np.array([[(u.end or request.depot).lon, (u.end or request.depot).lat] for u in request.fleet])
-    prize = np.array([t.prize for t in request.targets], dtype=float)
-    demand = np.array([t.demand for t in request.targets], dtype=float)
-    capacity = np.array([u.capacity for u in request.fleet], dtype=float)
-    range_m = np.array([u.range_km * 1000.0 for u in request.fleet])
+    ground = _Ground.of(request)
 
     # 1. WGS84 -> local metric frame -> unit planning frame (alpha per km -> per planning unit).
-    frame = make_frame(np.vstack([depot[None, :], targets, starts, ends]))
-    unit_km = frame.unit_m / 1000.0
+    frame = mission_frame(request)
     instance = Instance(
-        depot=frame.to_planar(depot)[0],
-        xy=frame.to_planar(targets),
-        prize=prize,
-        demand=demand,
-        capacity=capacity,
-        range=range_m / frame.unit_m / (1 + RANGE_MARGIN),
-        start=frame.to_planar(starts),
-        end=frame.to_planar(ends),
-        alpha=request.alpha * unit_km,
+        depot=frame.to_planar(ground.depot)[0],
+        xy=frame.to_planar(ground.targets),
+        prize=ground.prize,
+        demand=ground.demand,
+        capacity=ground.capacity,
+        range=ground.range_m / frame.unit_m / (1 + RANGE_MARGIN),
+        start=frame.to_planar(ground.starts),
+        end=frame.to_planar(ground.ends),
+        alpha=request.alpha * (frame.unit_m / 1000.0),
         beta=request.beta,
     )
     # 1b. No-fly zones: every planner's instance.dist flies around them (Instance.dist_matrix).
     air = mission_airspace(request, frame)
     if air is not None:
         instance = instance.replace(dist_matrix=air.dist_matrix(instance))
-    name = choose_planner(request.planner, router, allocator)
-    used = _versions_used(name, router, allocator)
+    at_hand = _at_hand(router, allocator)
+    name = resolve(request.planner or DEFAULT_PLANNER, at_hand)
+    spec = planner_spec(name)
+    used = {kind: at_hand[kind] for kind in spec.needs}  # the versions it plans with, the recorded one first
     limit = planner_time_limit(time_budget_s, overhead_s)
     if air is not None:  # the obstacle metric's time (~2 s at N = 1000, 20 zones) comes off the budget
         limit = planner_time_limit(max(time_budget_s - (time.perf_counter() - t0), 0.1), overhead_s)
@@ -197,8 +161,17 @@ def plan_mission(
     if instance.num_targets == 0:
         plan = Plan.empty(instance, name)
     else:
-        planner = _reporting(_planner(name, router, allocator, device), on_progress)
-        plan = _solve(planner, name, instance, limit, seed, air is not None)
+        planner = build_planner(
+            name,
+            router_weights=used["router"].path if "router" in used else None,
+            allocator_weights=used["allocator"].path if "allocator" in used else None,
+            device=device,
+            on_progress=on_progress,
+        )
+        given = instance if spec.reads_dist or air is None else instance.replace(dist_matrix=None)
+        plan = planner.solve(given, limit, seed)
+        if air is not None:  # a plan on straight lines (or a detour the frame got wrong) is repaired
+            plan = Plan(repair_routes(instance, plan.routes), plan.planner, plan.wall_s)
         if violations(instance, plan):
             plan = Plan.empty(instance, name)
     t2 = time.perf_counter()
@@ -206,116 +179,132 @@ def plan_mission(
 
     # 3. Back on the ground: every route within its range geodesically, whatever the projection did
     #    (measured on the polyline flown around the zones when there are any).
-    if air is None:
-        routes = fit_ranges(plan.routes, targets, starts, ends, range_m, prize)
-    else:
-        routes = _fit_flown(air, plan.routes, targets, starts, ends, range_m, prize)
-    summary = _summary(request, routes, targets, starts, ends, range_m, name, used, air, instance)
+    flown = _ground_routes(plan.routes, ground, air)
+    reasons = _unserved_reasons(request, ground, air, instance)
     t3 = time.perf_counter()
-    summary["timings"] = {
+    timings = {
         "projection_s": t1 - t0,
         "planner_s": t2 - t1,
         "planner_time_limit_s": limit,
         "checks_s": t3 - t2,
         "total_s": t3 - t0,
+        "queued_s": queued_s,
     }
+    return _result(request, instance, flown, reasons, name, used, timings)
+
+
+@dataclass(frozen=True)
+class _Flown:
+    """The routes as flown: target indices per UAV, each route's polyline ([S, 2] degrees; around the
+    zones when ``around_zones``) and its geodesic length in metres."""
+
+    routes: list[tuple[int, ...]]
+    lines: list[np.ndarray]
+    lengths_m: list[float]
+    around_zones: bool
+
+
+def _ground_routes(planned: Sequence[Sequence[int]], ground: _Ground, air: MissionAirspace | None) -> _Flown:
+    """The routes fitted to their ranges on the ground, each with its polyline and its length.
+
+    Each route's line and geodesic length are measured once; a route over its range goes through
+    :func:`app.geo.fit_ranges` (or, around zones, :func:`app.airspace_io.fit_flown_ranges`), which
+    drops targets until it fits, and the fitted route is measured once more.
+    """
+    routes, lines, lengths = [], [], []
+    for k, route in enumerate(planned):
+        route, line, length = tuple(route), *_measured(ground, air, k, route)
+        if length > ground.range_m[k]:
+            route = (fit_ranges if air is None else _fit_flown(air))(
+                [route], ground.targets, ground.starts[k : k + 1], ground.ends[k : k + 1], ground.range_m[k : k + 1],
+                ground.prize,
+            )[0]  # fmt: skip
+            line, length = _measured(ground, air, k, route)
+        routes.append(route)
+        lines.append(line)
+        lengths.append(length)
+    return _Flown(routes, lines, lengths, air is not None)
+
+
+def _measured(ground: _Ground, air: MissionAirspace | None, k: int, route: Sequence[int]) -> tuple[np.ndarray, float]:
+    """UAV k's polyline for ``route`` (around the zones when there are any) and its geodesic length, m
+    (0 for the empty route: the UAV stays on the ground)."""
+    line = ground.line(k, route)
+    if air is not None:
+        line = air.flown(line)
+    return line, geodesic_m(line) if route else 0.0
+
+
+def _fit_flown(air: MissionAirspace):
+    """:func:`app.geo.fit_ranges`'s signature for :func:`app.airspace_io.fit_flown_ranges` on the
+    mission's flown polylines."""
+    from .airspace_io import fit_flown_ranges
+
+    def fit(routes, targets, starts, ends, range_m, prize):
+        def stops(k, route):
+            return route_lonlat(starts[k], targets, ends[k], route)
+
+        return fit_flown_ranges(routes, stops, lambda a, b: air.flown(np.array([a, b])), range_m, prize)
+
+    return fit
+
+
+def _result(
+    request: MissionCreate,
+    instance: Instance,
+    flown: _Flown,
+    reasons: list[UnservedReason],
+    planner: str,
+    used: Mapping[str, VersionFile],
+    timings: dict[str, float],
+) -> MissionResult:
+    """The mission's result: the terms of J from :func:`models.problem.evaluate` (prize, loads, usage,
+    balance, served) with the geodesic route lengths for the distance, per-UAV figures, and the
+    unserved targets with their reasons; with zones, each flown route keeps its polyline (``path``)."""
+    ev = evaluate(instance, Plan(tuple(flown.routes), planner))
     ids = [t.id for t in request.targets]
-    planned_by = next(iter(used.values())).id if used else None
-    return PlanOutcome(
-        summary, {u.id: [ids[i] for i in r] for u, r in zip(request.fleet, routes, strict=True)}, planned_by
+    km = [length / 1000.0 for length in flown.lengths_m]
+    distance_km = float(sum(km))
+    uavs = [
+        UAVResult(
+            uav_id=uav.id,
+            targets=[ids[i] for i in route],
+            load=float(ev.load[k]),
+            capacity=uav.capacity,
+            usage=float(ev.usage[k]),
+            distance_km=km[k],
+            range_km=uav.range_km,
+            prize=float(instance.prize[list(route)].sum()),
+            path=[(float(x), float(y)) for x, y in flown.lines[k]] if flown.around_zones and route else None,
+        )
+        for k, (uav, route) in enumerate(zip(request.fleet, flown.routes, strict=True))
+    ]
+    return MissionResult(
+        objective=ev.prize - request.alpha * distance_km - request.beta * ev.balance,
+        prize=ev.prize,
+        distance_km=distance_km,
+        balance=ev.balance,
+        served=ev.served,
+        num_targets=len(ids),
+        uavs=uavs,
+        unserved=[UnservedTarget(target_id=ids[i], reason=reasons[i]) for i in ev.unserved],
+        planner=planner,
+        requested_planner=request.planner,
+        model_version=next(iter(used.values())).name if used else None,
+        model_versions={kind: ModelVersionRef(id=v.id, name=v.name) for kind, v in used.items()},
+        timings=timings,
     )
 
 
-def _reporting(planner, on_progress):
-    """``planner`` with ``on_progress`` set where it takes one (a dataclass field of that name)."""
-    import dataclasses
-
-    names = {f.name for f in dataclasses.fields(planner)} if dataclasses.is_dataclass(planner) else set()
-    if on_progress is None or "on_progress" not in names:
-        return planner
-    return dataclasses.replace(planner, on_progress=on_progress)
-
-
-def _solve(planner, name: str, instance: Instance, limit: float, seed: int, zones: bool) -> Plan:
-    """``planner``'s plan; with zones, its routes repaired on the obstacle distances.
-
-    The learned planners (``+trans``) read coordinates, not ``instance.dist``: they plan on the
-    straight-line instance (so their own last check, on straight lines, keeps their routes) and
-    :func:`models.repair.repair_routes` then drops the targets the detours put out of range.
-    """
-    if not zones:
-        return planner.solve(instance, limit, seed)
-    planned = planner.solve(instance.replace(dist_matrix=None) if "+trans" in name else instance, limit, seed)
-    return Plan(repair_routes(instance, planned.routes), planned.planner, planned.wall_s)
-
-
-def _fit_flown(air: MissionAirspace, routes, targets, starts, ends, range_m, prize):
-    """:func:`app.airspace_io.fit_flown_ranges` on the mission's flown polylines."""
-    from .airspace_io import fit_flown_ranges
-
-    def stops(k, route):
-        return route_lonlat(starts[k], targets, ends[k], route)
-
-    return fit_flown_ranges(routes, stops, lambda a, b: air.flown(np.array([a, b])), range_m, prize)
-
-
-def _summary(
-    request, routes, targets, starts, ends, range_m, planner, used: dict[str, VersionFile], air=None, instance=None
-) -> dict:
-    """Objective terms, per-UAV figures and the unserved targets with their reasons (JSON-ready).
-
-    With zones, each UAV's entry also keeps ``path``, the polyline flown ([lon, lat] pairs), for the
-    GeoJSON (the API's UAVSummary does not show it).
-    """
-    ids = [t.id for t in request.targets]
-    uavs, served = [], set()
-    for k, (uav, route) in enumerate(zip(request.fleet, routes, strict=True)):
-        line = route_lonlat(starts[k], targets, ends[k], route)
-        if air is not None:
-            line = air.flown(line)
-        length_km = geodesic_m(line) / 1000.0 if route else 0.0
-        load = float(sum(request.targets[i].demand for i in route))
-        uavs.append(
-            {
-                "uav_id": uav.id,
-                "targets": [ids[i] for i in route],
-                "load": load,
-                "capacity": uav.capacity,
-                "usage": load / uav.capacity,
-                "distance_km": length_km,
-                "range_km": uav.range_km,
-                "prize": float(sum(request.targets[i].prize for i in route)),
-                **({"path": line.tolist()} if air is not None and route else {}),
-            }
-        )
-        served.update(route)
-    usage = np.array([u["usage"] for u in uavs])
-    balance = float(usage.var())
-    prize = float(sum(u["prize"] for u in uavs))
-    distance = float(sum(u["distance_km"] for u in uavs))
-    reasons = _unserved_reasons(request, targets, starts, ends, range_m, air, instance)
-    return {
-        "objective": prize - request.alpha * distance - request.beta * balance,
-        "prize": prize,
-        "distance_km": distance,
-        "balance": balance,
-        "served": len(served),
-        "num_targets": len(ids),
-        "uavs": uavs,
-        "unserved": [{"target_id": ids[i], "reason": reasons[i]} for i in range(len(ids)) if i not in served],
-        "planner": planner,
-        "requested_planner": request.planner,
-        "model_version": next(iter(used.values())).name if used else None,
-        "model_versions": {kind: {"id": v.id, "name": v.name} for kind, v in used.items()},
-    }
-
-
-def _unserved_reasons(request, targets, starts, ends, range_m, air=None, instance=None) -> list[str]:
+def _unserved_reasons(
+    request: MissionCreate, ground: _Ground, air: MissionAirspace | None, instance: Instance
+) -> list[UnservedReason]:
     """Per target: ``in_no_fly_zone`` (inside a zone, margin included), ``too_heavy`` (demand over every
     capacity), ``out_of_reach`` (no UAV that can carry it reaches it and gets back within range,
     geodesically, and with zones also around them), else ``not_chosen``."""
     from .geo import GEOD
 
+    targets, starts, ends, range_m = ground.targets, ground.starts, ground.ends, ground.range_m
     n, k = len(targets), len(request.fleet)
     if n == 0:
         return []
@@ -325,11 +314,9 @@ def _unserved_reasons(request, targets, starts, ends, range_m, air=None, instanc
     _, _, out = GEOD.inv(np.repeat(pairs[:, :1], n, 1), np.repeat(pairs[:, 1:2], n, 1), lon, lat)
     _, _, back = GEOD.inv(lon, lat, np.repeat(pairs[:, 2:3], n, 1), np.repeat(pairs[:, 3:], n, 1))
     round_trip = (np.asarray(out) + np.asarray(back)).reshape(len(pairs), n)[np.ravel(pair_of)]  # [K, N]
-    demand = np.array([t.demand for t in request.targets])
-    capacity = np.array([u.capacity for u in request.fleet])
-    carries = demand[None, :] <= capacity[:, None]
+    carries = ground.demand[None, :] <= ground.capacity[:, None]
     reaches = round_trip <= range_m[:, None]
-    in_zone = [None] * n
+    in_zone: list[str | None] = [None] * n
     if air is not None:
         in_zone = air.target_zones(targets)
         d = instance.dist  # [N + 2K, N + 2K], planning units around the zones

@@ -63,11 +63,11 @@ def replan_request(parent: MissionCreate, body: ReplanCreate) -> MissionCreate:
         {
             **uav.model_dump(mode="json"),
             "start": states[uav.id].position.model_dump(mode="json"),
-            "end": (uav.end or parent.depot).model_dump(mode="json"),
+            "end": end.model_dump(mode="json"),
             "range_km": states[uav.id].range_left_km,
             "capacity": states[uav.id].payload_left,
         }
-        for uav in parent.fleet
+        for uav, (_, end) in zip(parent.fleet, parent.bases(), strict=True)
         if uav.id in states
     ]
     if body.time_budget_s is not None:

@@ -6,10 +6,21 @@ One family per resource: ``MissionCreate`` (the POST /plan body), ``MissionPubli
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from datetime import UTC, datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, WithJsonSchema, field_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    SerializerFunctionWrapHandler,
+    WithJsonSchema,
+    field_validator,
+    model_serializer,
+)
 
 __all__ = [
     "ApiKeyCreate",
@@ -22,6 +33,7 @@ __all__ = [
     "MissionCreate",
     "MissionProgress",
     "MissionPublic",
+    "MissionResult",
     "MissionSummary",
     "MissionsPublic",
     "ModelVersionPublic",
@@ -34,8 +46,10 @@ __all__ = [
     "Timestamp",
     "TrainingRunPublic",
     "UAVIn",
+    "UAVResult",
     "UAVState",
     "UAVSummary",
+    "UnservedReason",
     "UnservedTarget",
     "rfc3339",
 ]
@@ -205,6 +219,10 @@ class MissionCreate(BaseModel):
     def _fleet_unique(cls, fleet: list[UAVIn]) -> list[UAVIn]:
         return _unique_ids(fleet, "UAV")
 
+    def bases(self) -> list[tuple[LonLat, LonLat]]:
+        """Each UAV's start and end base, in fleet order: its own, else the depot."""
+        return [(uav.start or self.depot, uav.end or self.depot) for uav in self.fleet]
+
 
 class UAVState(BaseModel):
     """Where one UAV of the parent mission is now, and what it has left."""
@@ -252,9 +270,14 @@ class UAVSummary(BaseModel):
     prize: float
 
 
+#: Why a target is unserved: inside a no-fly zone, heavier than every capacity, out of every UAV's
+#: reach (there and back within range), or left out by the planner.
+UnservedReason = Literal["in_no_fly_zone", "too_heavy", "out_of_reach", "not_chosen"]
+
+
 class UnservedTarget(BaseModel):
     target_id: str
-    reason: Literal["in_no_fly_zone", "too_heavy", "out_of_reach", "not_chosen"]
+    reason: UnservedReason
 
 
 class ModelVersionRef(BaseModel):
@@ -269,7 +292,7 @@ class MissionSummary(BaseModel):
     balance: float = Field(description="Population variance of the UAVs' usage (Eq. (2)).")
     served: int
     num_targets: int
-    uavs: list[UAVSummary]
+    uavs: Sequence[UAVSummary]
     unserved: list[UnservedTarget]
     planner: str = Field(description="The planner that ran (a learned one without its weights falls back).")
     requested_planner: str | None
@@ -281,6 +304,42 @@ class MissionSummary(BaseModel):
         default_factory=dict, description="Every version the planner used, by kind (allocator, router)."
     )
     timings: dict[str, float]
+
+
+class UAVResult(UAVSummary):
+    """A UAV's figures as stored, with the polyline it flies around the no-fly zones (``path``, [lon, lat]
+    pairs; None without zones or for an empty route), which only the GeoJSON shows."""
+
+    model_config = ConfigDict(frozen=True)
+    path: list[tuple[float, float]] | None = None
+
+    @model_serializer(mode="wrap")
+    def _path_only_when_flown(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        data = handler(self)
+        if data.get("path") is None:  # stored as before zones existed: no key
+            data.pop("path", None)
+        return data
+
+
+class MissionResult(MissionSummary):
+    """A finished mission's plan, built once by :func:`app.planning.plan_mission`, stored as JSON in
+    ``plans.summary`` and read back by the API (as its :class:`MissionSummary`) and the GeoJSON.
+
+    The stored JSON has the same keys as before this type existed, so every stored plan reads back.
+    """
+
+    model_config = ConfigDict(frozen=True)
+    uavs: Sequence[UAVResult]
+
+    @property
+    def routes(self) -> dict[str, list[str]]:
+        """Target ids in visiting order per UAV id (the ``plans.routes`` column)."""
+        return {uav.uav_id: list(uav.targets) for uav in self.uavs}
+
+    @property
+    def model_version_id(self) -> int | None:
+        """The version recorded on the mission: the first the planner used (None: no learned model)."""
+        return next(iter(self.model_versions.values())).id if self.model_versions else None
 
 
 #: Why a mission failed: ``planner_error`` (the planner or the checks raised), ``gave_up`` (its job
@@ -326,7 +385,7 @@ class MissionPublic(BaseModel):
     request: MissionCreate | None = None
 
     @classmethod
-    def of(cls, mission, result, with_request: bool = False) -> MissionPublic:
+    def of(cls, mission, result: MissionResult | None, with_request: bool = False) -> MissionPublic:
         """A stored mission (``app.tables.Mission``) and its plan (None while unfinished)."""
         return cls(
             id=mission.id,
@@ -339,7 +398,7 @@ class MissionPublic(BaseModel):
             parent_id=mission.parent_id,
             callback=mission.callback,
             progress=mission.progress,
-            summary=result.summary if result is not None else None,
+            summary=result,
             request=mission.request if with_request else None,
         )
 

@@ -1,6 +1,7 @@
 """Planning (and training) workers: claim a job, hold it with a lease and heartbeat, finish it.
 
-Claiming is one transaction: pick the oldest job that is queued or whose lease ran out
+Every read and write goes through :mod:`app.crud`. Claiming (:func:`app.crud.claim_job`) is one
+transaction: pick the oldest job that is queued or whose lease ran out
 (``SELECT ... FOR UPDATE SKIP LOCKED`` on PostgreSQL, so concurrent workers skip each other's
 rows), then an ``UPDATE ... WHERE`` conditional on that same state, which is the atomic claim on
 SQLite (no SKIP LOCKED there). Each claim gets a fresh token; heartbeats and the final write are
@@ -22,35 +23,22 @@ import socket
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
-from sqlalchemy import and_, or_, select, update
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from . import crud
 from .config import Settings
+from .crud import Claim
 from .planning import VersionFile, plan_mission
 from .progress import MissionProgress
 from .schemas import MissionCreate
-from .tables import Job, Mission, PlanResult, TrainingRun, new_id
+from .tables import new_id
 
 __all__ = ["Claim", "Worker", "serve_workers", "start_embedded"]
 
 log = logging.getLogger("uavplan.worker")
-
-
-@dataclass(frozen=True)
-class Claim:
-    job_id: int
-    token: str
-    kind: str
-    attempts: int
-
-
-def _claimable(now: float):
-    return or_(Job.status == "queued", and_(Job.status == "running", Job.lease_until < now))
 
 
 #: Seconds between two heartbeats of a worker in the ``workers`` table (and ticks of a job's holder).
@@ -89,42 +77,13 @@ class Worker:
     # -- claiming and holding --------------------------------------------------------
     def claim(self) -> Claim | None:
         """Claim the oldest claimable job, or None (also when another worker won the race)."""
-        now = time.time()
-        try:
-            with self.sessions() as session, session.begin():
-                query = select(Job.id, Job.kind, Job.attempts).where(_claimable(now)).order_by(Job.created_at, Job.id)
-                row = session.execute(query.limit(1).with_for_update(skip_locked=True)).first()
-                if row is None:
-                    return None
-                token = new_id()
-                result = session.execute(
-                    update(Job)
-                    .where(Job.id == row.id, _claimable(now))
-                    .values(
-                        status="running",
-                        worker=self.name,
-                        claim_token=token,
-                        lease_until=now + self.settings.lease_s,
-                        heartbeat_at=now,
-                        attempts=Job.attempts + 1,
-                    )
-                )
-                if result.rowcount != 1:
-                    return None
-        except OperationalError:  # SQLite: another writer got there first; try again later
-            return None
-        return Claim(row.id, token, row.kind, row.attempts + 1)
+        with self.sessions() as session:
+            return crud.claim_job(session, self.name, self.settings.lease_s)
 
     def heartbeat(self, claim: Claim) -> bool:
         """Renew the lease; False once the job is no longer ours."""
-        now = time.time()
-        with self.sessions() as session, session.begin():
-            result = session.execute(
-                update(Job)
-                .where(Job.id == claim.job_id, Job.claim_token == claim.token, Job.status == "running")
-                .values(lease_until=now + self.settings.lease_s, heartbeat_at=now)
-            )
-            return result.rowcount == 1
+        with self.sessions() as session:
+            return crud.renew_lease(session, claim, self.settings.lease_s)
 
     def _hold(self, claim: Claim, done: threading.Event) -> None:
         """Renew the job's lease every LEASE_S / 3 while it runs; tick ``alive_at`` every second."""
@@ -187,10 +146,7 @@ class Worker:
         """``mission <id>`` or ``training run <id>`` of a claimed job, for the log."""
         try:
             with self.sessions() as session:
-                job = session.get(Job, claim.job_id)
-                if job is not None and job.mission_id is not None:
-                    return f"mission {job.mission_id}"
-                return f"training run {job.training_run_id}" if job is not None else "?"
+                return crud.job_subject(session, claim.job_id)
         except Exception:
             return "?"
 
@@ -220,38 +176,28 @@ class Worker:
 
     # -- job kinds --------------------------------------------------------------------
     def _plan(self, claim: Claim) -> None:
-        with self.sessions() as session, session.begin():
-            job = session.get(Job, claim.job_id)
-            mission = session.get(Mission, job.mission_id)
-            request = MissionCreate.model_validate(mission.request)
-            mission_id, created_at = mission.id, mission.created_at
+        with self.sessions() as session:
             # read once: the versions this mission plans with, whatever is activated meanwhile
-            router, allocator = (_version_file(crud.active_model(session, kind)) for kind in ("router", "allocator"))
-            mission.status = "running"
+            job = crud.start_planning(session, claim.job_id)
         started = time.time()
-        budget = max(0.1, request.time_budget_s - (started - created_at))  # time already spent queued counts
-        with MissionProgress(self.sessions, mission_id) as progress:
-            outcome = plan_mission(
+        request = job.request
+        budget = max(0.1, request.time_budget_s - (started - job.created_at))  # time spent queued counts
+        with MissionProgress(self.sessions, job.mission_id) as progress:
+            result = plan_mission(
                 request,
                 time_budget_s=min(budget, request.time_budget_s),
                 overhead_s=self.settings.overhead_s,
                 seed=self.settings.seed,
-                router=router,
-                allocator=allocator,
+                router=_version_file(job.router),
+                allocator=_version_file(job.allocator),
                 device=self.settings.device,
+                queued_s=started - job.created_at,
                 on_progress=progress.report,
             )
-        outcome.summary["timings"]["queued_s"] = started - created_at
-        with self.sessions() as session, session.begin():
-            if not self._finish_job(session, claim, "done"):
+        with self.sessions() as session:
+            if not crud.finish_mission(session, claim, job.mission_id, result):
                 return
-            session.add(PlanResult(mission_id=mission_id, summary=outcome.summary, routes=outcome.routes))
-            session.execute(
-                update(Mission)
-                .where(Mission.id == mission_id)
-                .values(status="done", finished_at=time.time(), model_version_id=outcome.model_version_id)
-            )
-        self._finished(mission_id)
+        self._finished(job.mission_id)
 
     def _finished(self, mission_id: str) -> None:
         """After a mission is done or failed: its webhook (in the background), then ``on_finish``."""
@@ -267,33 +213,10 @@ class Worker:
             except Exception:
                 log.debug("on_finish(%s) failed", mission_id, exc_info=True)
 
-    def _finish_job(self, session: Session, claim: Claim, status: str) -> bool:
-        result = session.execute(
-            update(Job)
-            .where(Job.id == claim.job_id, Job.claim_token == claim.token)
-            .values(status=status, lease_until=None)
-        )
-        return result.rowcount == 1
-
     def _fail(self, claim: Claim, code: str, error: str) -> None:
         """End the job and its mission (or training run) as failed with ``code`` and a one-line ``error``."""
-        with self.sessions() as session, session.begin():
-            if not self._finish_job(session, claim, "failed"):
-                return
-            job = session.get(Job, claim.job_id)
-            mission_id = job.mission_id
-            if job.mission_id is not None:
-                session.execute(
-                    update(Mission)
-                    .where(Mission.id == job.mission_id)
-                    .values(status="failed", error=error, error_code=code, finished_at=time.time())
-                )
-            if job.training_run_id is not None:
-                session.execute(
-                    update(TrainingRun)
-                    .where(TrainingRun.id == job.training_run_id)
-                    .values(status="failed", error=error, finished_at=time.time())
-                )
+        with self.sessions() as session:
+            mission_id = crud.fail_job(session, claim, code, error)
         if mission_id is not None:
             self._finished(mission_id)
 

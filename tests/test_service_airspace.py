@@ -114,11 +114,11 @@ def test_learned_planners_routes_are_repaired_around_the_zone(planner):
     request = MissionCreate.model_validate(behind_the_wall(planner))
     router = VersionFile(1, "router", WEIGHTS / "router.pt")
     allocator = VersionFile(2, "allocator", WEIGHTS / "allocator.pt")
-    outcome = plan_mission(request, time_budget_s=3, overhead_s=0.3, seed=0, router=router, allocator=allocator,
-                           device="cpu")  # fmt: skip
-    assert outcome.summary["planner"] == planner
-    assert "INSIDE" not in outcome.routes["UAV-1"] and outcome.summary["served"] >= 3
-    assert_routes_avoid_zones(routes_geojson(request, outcome.summary), behind_the_wall(planner))
+    result = plan_mission(request, time_budget_s=3, overhead_s=0.3, seed=0, router=router, allocator=allocator,
+                          device="cpu")  # fmt: skip
+    assert result.planner == planner
+    assert "INSIDE" not in result.routes["UAV-1"] and result.served >= 3
+    assert_routes_avoid_zones(routes_geojson(request, result), behind_the_wall(planner))
 
 
 def test_a_detour_beyond_the_range_leaves_the_target_out_of_reach(client):

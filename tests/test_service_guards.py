@@ -16,7 +16,7 @@ from test_service_api import zurich_small
 from app import worker as worker_module
 from app.geojson import routes_geojson, split_at_antimeridian
 from app.main import create_app
-from app.schemas import MissionCreate
+from app.schemas import MissionCreate, MissionResult, UAVResult
 
 ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
 
@@ -225,7 +225,10 @@ def test_routes_across_the_antimeridian_are_split():
     )
     uav = {"uav_id": "U", "targets": ["T1"], "distance_km": 212.0, "load": 0.0, "prize": 1.0, "capacity": 1.0,
            "range_km": 500.0, "usage": 0.0}  # fmt: skip
-    line = routes_geojson(request, {"uavs": [uav]})["features"][0]["geometry"]
+    result = MissionResult(objective=1.0, prize=1.0, distance_km=212.0, balance=0.0, served=1, num_targets=1,
+                           uavs=[UAVResult(**uav)], unserved=[], planner="auto", requested_planner=None,
+                           model_version=None, timings={})  # fmt: skip
+    line = routes_geojson(request, result)["features"][0]["geometry"]
     assert line["type"] == "MultiLineString"
     assert line["coordinates"] == [
         [[179.5, -17.0], [180.0, -17.0]],

@@ -4,13 +4,25 @@ Names follow the paper's factorial design (Section 5.2): ``<allocation>+<routing
 with allocation in {random, kmeans} and routing in {alns, ortools, trans, trans-greedy}
 (``trans`` is the learned Transformer router of :mod:`models.neural` with POMO-8
 inference, ``trans-greedy`` the same network decoding one greedy rollout), plus
-``pyvrp`` (the whole problem solved jointly) as the strong reference. Later
-planners (``+trans``, ``mcts+trans``) register here too.
+``pyvrp`` (the whole problem solved jointly) as the strong reference, the learned
+allocators (``greedy+trans``, ``mcts+trans``), the large-mission planners and baselines.
+
+This module is the one place that turns a planner name into a planner. Each planner is a
+:class:`PlannerSpec`: how to build it from the learned models at hand (:class:`LearnedModels`),
+which learned models it needs and the planner that runs instead when one is missing
+(``fallback``), whether the service offers it (``served``) and whether it plans on the
+instance's distances (``reads_dist``). Callers ask :func:`build_planner`, :func:`resolve`,
+:func:`planner_spec` and :func:`served_planners`; they never take a name apart themselves.
+Adding a planner is its own module plus one :func:`register` call below.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import dataclasses
+from collections.abc import Callable, Collection
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
 
 from .base import VIRTUAL_AGENT, Allocator, Deadline, Planner, Router
 
@@ -18,57 +30,176 @@ __all__ = [
     "VIRTUAL_AGENT",
     "Allocator",
     "Deadline",
+    "LearnedModels",
+    "ModelKind",
     "Planner",
+    "PlannerSpec",
     "Router",
+    "build_planner",
     "get_planner",
     "planner_names",
+    "planner_spec",
     "register",
+    "resolve",
+    "served_planners",
 ]
 
-_FACTORIES: dict[str, Callable[[], Planner]] = {}
+#: The kinds of learned model a planner may need (the service keeps one active version of each).
+ModelKind = Literal["router", "allocator"]
+_KINDS = ("router", "allocator")
+_WEIGHTS = Path(__file__).resolve().parents[2] / "weights"
 
 
-def register(name: str, factory: Callable[[], Planner]) -> None:
-    """Make ``factory()`` available as planner ``name``."""
-    _FACTORIES[name] = factory
+@dataclass(frozen=True)
+class LearnedModels:
+    """The weights files a planner is built with (None: the planner's shipped default) and the
+    torch device of the learned planners (``auto``: CUDA when available)."""
+
+    router: str | Path | None = None
+    allocator: str | Path | None = None
+    device: str = "auto"
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """One registered planner.
+
+    Parameters
+    ----------
+    name
+        Registry name (no ``:``; options follow it as ``NAME:key=value``).
+    build
+        ``build(models)``: a new planner labelled ``name``, with the weights of ``models`` for
+        the kinds it ``needs`` (an import of its solver happens here, not at registration).
+    needs
+        The learned models it plans with, the one a mission records (``model_version_id``)
+        first: ``("allocator", "router")`` for the learned allocators, ``("router",)`` for the
+        learned router.
+    fallback
+        The planner that runs instead when a model of ``needs`` is missing (its own fallback
+        applies in turn); None: none (the planner needs its models).
+    served
+        Whether the service offers it (False: research ablations tied to their own weights, and
+        references).
+    reads_dist
+        Whether it plans on ``instance.dist`` (so it flies around no-fly zones given as
+        ``Instance.dist_matrix``); False: it reads the coordinates (straight lines), as the
+        learned planners do, and its routes are repaired on the real distances afterwards.
+    """
+
+    name: str
+    build: Callable[[LearnedModels], Planner]
+    needs: tuple[ModelKind, ...] = ()
+    fallback: str | None = None
+    served: bool = True
+    reads_dist: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.name or ":" in self.name:
+            raise ValueError(f"planner name must be non-empty and without ':', got {self.name!r}.")
+        if unknown := [kind for kind in self.needs if kind not in _KINDS]:
+            raise ValueError(f"planner '{self.name}' needs unknown model kinds {unknown} (kinds: {_KINDS}).")
+        if self.fallback == self.name:
+            raise ValueError(f"planner '{self.name}' cannot fall back to itself.")
+
+
+_SPECS: dict[str, PlannerSpec] = {}
+
+
+def register(spec: PlannerSpec) -> None:
+    """Make ``spec`` available by its name; a name registered twice is a ValueError."""
+    if spec.name in _SPECS:
+        raise ValueError(f"planner '{spec.name}' is registered already.")
+    _SPECS[spec.name] = spec
 
 
 def planner_names() -> list[str]:
     """All registered planner names, sorted."""
-    return sorted(_FACTORIES)
+    return sorted(_SPECS)
 
 
-def get_planner(name: str) -> Planner:
+def served_planners() -> list[str]:
+    """The planner names the service offers (``served``), sorted."""
+    return [name for name in planner_names() if _SPECS[name].served]
+
+
+def planner_spec(name: str) -> PlannerSpec:
+    """The spec of planner ``name`` (options after ``:`` allowed); ``KeyError`` with the known names."""
+    base = name.partition(":")[0]
+    try:
+        return _SPECS[base]
+    except KeyError:
+        raise KeyError(f"unknown planner '{base}' (known: {', '.join(planner_names())})") from None
+
+
+def resolve(name: str, available: Collection[str]) -> str:
+    """The planner that runs when ``name`` is asked for and the learned models of the kinds in
+    ``available`` are at hand: ``name`` itself when it has every model it needs, else its
+    ``fallback``, resolved in turn (options are kept only on ``name`` itself).
+
+    Raises ``KeyError`` for an unknown name and ``ValueError`` when a needed model is missing
+    and there is no fallback.
+    """
+    spec = planner_spec(name)
+    seen = [spec.name]
+    while missing := [kind for kind in spec.needs if kind not in available]:
+        if spec.fallback is None:
+            raise ValueError(f"planner '{spec.name}' needs a {missing[0]} model and has no fallback.")
+        spec = planner_spec(spec.fallback)
+        if spec.name in seen:
+            raise ValueError(f"planner fallbacks loop: {' -> '.join([*seen, spec.name])}.")
+        seen.append(spec.name)
+    return name if len(seen) == 1 else spec.name
+
+
+def build_planner(
+    name: str,
+    *,
+    router_weights: str | Path | None = None,
+    allocator_weights: str | Path | None = None,
+    device: str = "auto",
+    on_progress: Callable[[str, float | None], None] | None = None,
+) -> Planner:
     """A new planner by name; raises ``KeyError`` with the known names.
+
+    ``router_weights`` and ``allocator_weights`` are the weights files of the learned models
+    (None: the shipped defaults), read only by planners that need that kind; ``device`` is the
+    learned planners' torch device. ``on_progress(phase, best_objective)`` is handed to the
+    planners that report progress (a dataclass field ``on_progress``).
 
     ``NAME:key=value:key=value`` sets fields of a dataclass planner, e.g.
     ``mcts+trans:simulations=40:value_pomo=true`` (for ``<allocation>+<router>``
     planners, fields of the router: ``kmeans+trans:samples=64``); the planner is
     then labelled with the whole string. Unknown fields and bad values raise ``ValueError``.
     """
-    base, _, options = name.partition(":")
-    try:
-        factory = _FACTORIES[base]
-    except KeyError:
-        raise KeyError(f"unknown planner '{base}' (known: {', '.join(planner_names())})") from None
-    planner = factory()
-    if not options:
-        return planner
-    return _with_options(planner, name, options)
+    spec = planner_spec(name)
+    planner = spec.build(LearnedModels(router_weights, allocator_weights, device))
+    options = name.partition(":")[2]
+    if options:
+        planner = _with_options(planner, name, options)
+    if on_progress is not None and "on_progress" in _fields(planner):
+        planner = dataclasses.replace(planner, on_progress=on_progress)  # type: ignore[type-var]
+    return planner
 
 
-def _with_options(planner: Planner, name: str, options: str, shown: str = "") -> Planner:
+def get_planner(name: str) -> Planner:
+    """:func:`build_planner` with the shipped weights on the default device."""
+    return build_planner(name)
+
+
+def _fields(planner: object) -> set[str]:
+    return {f.name for f in dataclasses.fields(planner)} if dataclasses.is_dataclass(planner) else set()  # type: ignore[arg-type]
+
+
+def _with_options(planner, name: str, options: str, shown: str = ""):
     """``planner`` with the fields of ``key=value:...`` replaced and its name set to ``name``
     (errors quote ``shown``, default ``name``)."""
-    import dataclasses
-
     if not dataclasses.is_dataclass(planner):
         raise ValueError(f"planner '{name.partition(':')[0]}' takes no options.")
-    names = {f.name for f in dataclasses.fields(planner)}
+    names = _fields(planner)
     if "name" not in names and "router" in names and dataclasses.is_dataclass(planner.router):
         # <allocation>+<router> is named after its parts: the options are the router's.
-        base, _, text = name.partition(":")
-        routing = base.split("+", 1)[1] + ":" + text
+        routing = f"{planner.router.name}:{name.partition(':')[2]}"
         return dataclasses.replace(planner, router=_with_options(planner.router, routing, options, name))
     shown = shown or name
     fields = {f.name: f for f in dataclasses.fields(planner) if f.name != "name" and not f.name.startswith("on_")}
@@ -93,86 +224,162 @@ def _with_options(planner: Planner, name: str, options: str, shown: str = "") ->
     return dataclasses.replace(planner, **changes)
 
 
-def _hierarchical(allocator: str, router: str) -> Planner:
-    """``<allocator>+<router>``: imports only the modules that planner needs."""
-    from .hierarchical import AllocateThenRoute
+# -- the planners ------------------------------------------------------------------------------
+# Builders import their solver modules when called, so `import models.planners` stays light and
+# a planner's import cost is paid before its clock starts. Only the learned ones import torch.
 
-    if allocator == "kmeans":
-        from .allocation import KMeansAllocator as allocator_cls
-    else:
-        from .allocation import RandomAllocator as allocator_cls
-    if router == "alns":
-        from .alns_router import ALNSRouter as router_cls
-    elif router == "ortools":
-        from .ortools_router import ORToolsRouter as router_cls
-    else:  # the learned router (POMO-8, or greedy): the only branch that imports torch
+
+def _kmeans() -> Allocator:
+    from .allocation import KMeansAllocator
+
+    return KMeansAllocator()
+
+
+def _random() -> Allocator:
+    from .allocation import RandomAllocator
+
+    return RandomAllocator()
+
+
+def _alns(models: LearnedModels) -> Router:
+    from .alns_router import ALNSRouter
+
+    return ALNSRouter()
+
+
+def _ortools(models: LearnedModels) -> Router:
+    from .ortools_router import ORToolsRouter
+
+    return ORToolsRouter()
+
+
+def _trans(pomo: bool) -> Callable[[LearnedModels], Router]:
+    """The learned router (POMO-8, or one greedy rollout) with the router weights of ``models``."""
+
+    def build(models: LearnedModels) -> Router:
         from ..neural import TransformerRouter
 
-        return AllocateThenRoute(allocator_cls(), TransformerRouter(name=router, pomo=router == "trans"))
-    return AllocateThenRoute(allocator=allocator_cls(), router=router_cls())
+        name = "trans" if pomo else "trans-greedy"
+        return TransformerRouter(name=name, pomo=pomo, weights=models.router, device=models.device)
+
+    return build
 
 
-def _pyvrp() -> Planner:
+@dataclass(frozen=True)
+class _Routing:
+    """A router of the factorial design: how to build it, the learned models it needs, the classical
+    router its planners fall back on without them, and whether it reads ``instance.dist``."""
+
+    build: Callable[[LearnedModels], Router]
+    needs: tuple[ModelKind, ...] = ()
+    fallback: str | None = None
+    reads_dist: bool = True
+
+
+_ROUTERS = {
+    "alns": _Routing(_alns),
+    "ortools": _Routing(_ortools),
+    "trans": _Routing(_trans(pomo=True), ("router",), "ortools", reads_dist=False),
+    "trans-greedy": _Routing(_trans(pomo=False), ("router",), "ortools", reads_dist=False),
+}
+
+
+def _hierarchical(allocator: Callable[[], Allocator], router: Callable[[LearnedModels], Router]):
+    def build(models: LearnedModels) -> Planner:
+        from .hierarchical import AllocateThenRoute
+
+        return AllocateThenRoute(allocator=allocator(), router=router(models))
+
+    return build
+
+
+for _allocation, _allocator in (("random", _random), ("kmeans", _kmeans)):
+    for _name, _routing in _ROUTERS.items():
+        register(
+            PlannerSpec(
+                f"{_allocation}+{_name}",
+                _hierarchical(_allocator, _routing.build),
+                needs=_routing.needs,
+                fallback=f"{_allocation}+{_routing.fallback}" if _routing.fallback else None,
+                reads_dist=_routing.reads_dist,
+            )
+        )
+
+
+def _pyvrp(models: LearnedModels) -> Planner:
     from .pyvrp_planner import PyVRPPlanner
 
     return PyVRPPlanner()
 
 
-# Factories import their solver modules when called, so `import models.planners`
-# stays light and a planner's import cost is paid before its clock starts.
-for _allocator in ("random", "kmeans"):
-    for _router in ("alns", "ortools", "trans", "trans-greedy"):
-        register(f"{_allocator}+{_router}", lambda a=_allocator, r=_router: _hierarchical(a, r))
-register("pyvrp", _pyvrp)
+register(PlannerSpec("pyvrp", _pyvrp))
 
 
-def _learned(allocation: str, pomo: bool, name: str) -> Planner:
-    """``greedy+trans`` / ``mcts+trans[-greedy]``: the learned allocator and router (imports torch when called)."""
-    from ..neural.alloc_planners import GreedyAllocPlanner, MCTSPlanner
+def _alloc_planners():
+    """:mod:`models.neural.alloc_planners` (imports torch)."""
+    from ..neural import alloc_planners
 
-    planner_cls = MCTSPlanner if allocation == "mcts" else GreedyAllocPlanner
-    return planner_cls(name=name, pomo=pomo)
-
-
-def _insertion() -> Planner:
-    """``insertion+trans``: the allocation environment's heuristic policy and the learned router."""
-    from ..neural.alloc_planners import InsertionAllocPlanner
-
-    return InsertionAllocPlanner()
+    return alloc_planners
 
 
-def _ablation(name: str, weights: str, **options) -> Planner:
-    """``mcts+trans`` with an allocator of the ablation (weights in ``weights/``)."""
-    from dataclasses import replace
-    from pathlib import Path
+def _learned(planner_cls: Callable[[], type], name: str, pomo: bool, allocator: str = "", **options):
+    """A learned-allocation planner (``planner_cls()``: its class) with the router and allocator of
+    ``models``; ``allocator``: its own weights file in ``weights/`` instead (the ablations)."""
 
-    path = Path(__file__).resolve().parents[2] / "weights" / weights
-    return replace(_learned("mcts", True, name), allocator_weights=path, **options)
+    def build(models: LearnedModels) -> Planner:
+        return planner_cls()(
+            name=name,
+            pomo=pomo,
+            allocator_weights=_WEIGHTS / allocator if allocator else models.allocator,
+            router_weights=models.router,
+            device=models.device,
+            **options,
+        )
+
+    return build
 
 
-register("greedy+trans", lambda: _learned("greedy", True, "greedy+trans"))
-register("insertion+trans", _insertion)
-register("mcts+trans-nocurr", lambda: _ablation("mcts+trans-nocurr", "allocator_nocurr.pt"))
-register("mcts+trans-nova", lambda: _ablation("mcts+trans-nova", "allocator_nova.pt", virtual_agent=False))
-register("mcts+trans", lambda: _learned("mcts", True, "mcts+trans"))
-register("mcts+trans-greedy", lambda: _learned("mcts", False, "mcts+trans-greedy"))
+def _mcts() -> type:
+    return _alloc_planners().MCTSPlanner
 
 
-def _decompose() -> Planner:
+def _allocating(name: str, planner_cls: Callable[[], type], pomo: bool, fallback: str) -> PlannerSpec:
+    """``greedy+trans`` / ``mcts+trans[-greedy]``: the learned allocator and router; without either,
+    ``fallback``."""
+    build = _learned(planner_cls, name, pomo)
+    return PlannerSpec(name, build, needs=("allocator", "router"), fallback=fallback, reads_dist=False)
+
+
+def _reference(name: str, build: Callable[[LearnedModels], Planner]) -> PlannerSpec:
+    """A research planner the service does not run: the learned router with an allocator of its own."""
+    return PlannerSpec(name, build, needs=("router",), served=False, reads_dist=False)
+
+
+register(_allocating("greedy+trans", lambda: _alloc_planners().GreedyAllocPlanner, True, "kmeans+trans"))
+register(_allocating("mcts+trans", _mcts, True, "kmeans+trans"))
+register(_allocating("mcts+trans-greedy", _mcts, False, "kmeans+trans-greedy"))
+# The learned allocator's heuristic reference, and the ablations tied to their own allocator weights.
+_insertion = _learned(lambda: _alloc_planners().InsertionAllocPlanner, "insertion+trans", True)
+register(_reference("insertion+trans", _insertion))
+register(_reference("mcts+trans-nocurr", _learned(_mcts, "mcts+trans-nocurr", True, "allocator_nocurr.pt")))
+register(
+    _reference("mcts+trans-nova", _learned(_mcts, "mcts+trans-nova", True, "allocator_nova.pt", virtual_agent=False))
+)
+
+
+def _decompose(models: LearnedModels) -> Planner:
     """``decompose``: PyVRP on groups of neighbouring UAVs until the time limit (large missions)."""
     from .decompose import DecomposePlanner
 
     return DecomposePlanner()
 
 
-register("decompose", _decompose)
-
-
-def _auto() -> Planner:
+def _auto(models: LearnedModels) -> Planner:
     """``auto``: ``pyvrp`` for small missions, ``decompose`` for large ones (thresholds in docs/benchmarks.md)."""
     from .auto import AutoPlanner
 
     return AutoPlanner()
 
 
-register("auto", _auto)
+register(PlannerSpec("decompose", _decompose))
+register(PlannerSpec("auto", _auto))

@@ -21,7 +21,6 @@ from ...schemas import (
     RetrainCreate,
     TrainingRunPublic,
 )
-from ...tables import TrainingRun
 from ..deps import AdminDep, SessionDep, SettingsDep, forget_key_cache
 from .missions import BODY_ERRORS
 
@@ -71,8 +70,7 @@ def retrain(body: RetrainCreate, session: SessionDep, settings: SettingsDep, res
 )
 def read_training_run(run_id: RunId, session: SessionDep) -> TrainingRunPublic:
     """A training run's status and progress (step, steps, validation reward)."""
-    session.rollback()
-    run = session.get(TrainingRun, run_id)
+    run = crud.get_training_run(session, run_id)
     if run is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "Training run not found")
     return TrainingRunPublic.model_validate(run, from_attributes=True)

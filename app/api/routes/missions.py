@@ -46,7 +46,7 @@ _public = MissionPublic.of
 
 def _check_limits(body: MissionCreate, settings) -> None:
     """Counts and budget over the configured limits: 422 like any other validation error."""
-    from ...planning import served_planners
+    from models.planners import served_planners
 
     errors = []
     if len(body.targets) > settings.max_targets:
@@ -186,7 +186,7 @@ async def replan(
     if found is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, _NOT_FOUND)
     try:
-        new = replan_request(MissionCreate.model_validate(found[0].request), body)
+        new = replan_request(crud.mission_request(found[0]), body)
     except ReplanError as exc:
         raise _invalid([(exc.loc, str(exc))]) from None
     deadline = started + new.time_budget_s + settings.wait_grace_s
@@ -244,4 +244,4 @@ def finished_geojson(session, mission_id: str, client: object) -> tuple:
     mission, result = found
     if result is None:
         raise HTTPException(status.HTTP_409_CONFLICT, f"Mission is {mission.status}, not done")
-    return mission, routes_geojson(MissionCreate.model_validate(mission.request), result.summary)
+    return mission, routes_geojson(crud.mission_request(mission), result)
