@@ -383,3 +383,13 @@ def _auto(models: LearnedModels) -> Planner:
 
 register(PlannerSpec("decompose", _decompose))
 register(PlannerSpec("auto", _auto))
+
+
+def _cheapest_insertion(models: LearnedModels) -> Planner:
+    """``insertion``: greedy cheapest insertion by the gain in J, no solver (a fast baseline)."""
+    from .insertion import CheapestInsertionPlanner
+
+    return CheapestInsertionPlanner()
+
+
+register(PlannerSpec("insertion", _cheapest_insertion))
