@@ -79,7 +79,7 @@ class Airspace:
     def buffered(self) -> tuple[BaseGeometry, ...]:
         """Each zone grown by ``margin`` (mitre joins), in input order."""
         if self.margin == 0:
-            return self.zones
+            return tuple(self.zones)  # already a tuple (__post_init__): the same object
         return tuple(z.buffer(self.margin, join_style="mitre", mitre_limit=2.0) for z in self.zones)
 
     @cached_property

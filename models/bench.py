@@ -18,8 +18,9 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 from tqdm import tqdm
 
 from .problem import Instance, evaluate, violations
@@ -100,12 +101,12 @@ def _warm_up(factory: PlannerFactory, name: str) -> None:
     if (factory, name) in _WARMED:
         return
     tiny = Instance(
-        depot=[0.5, 0.5],
-        xy=[[0.4, 0.5], [0.6, 0.5], [0.5, 0.4], [0.5, 0.6]],
-        prize=[1.0, 1.0, 1.0, 1.0],
-        demand=[0.1, 0.1, 0.1, 0.1],
-        capacity=[1.0, 1.0],
-        range=[1.0, 1.0],
+        depot=np.array([0.5, 0.5]),
+        xy=np.array([[0.4, 0.5], [0.6, 0.5], [0.5, 0.4], [0.5, 0.6]]),
+        prize=np.array([1.0, 1.0, 1.0, 1.0]),
+        demand=np.array([0.1, 0.1, 0.1, 0.1]),
+        capacity=np.array([1.0, 1.0]),
+        range=np.array([1.0, 1.0]),
         name="warm-up",
     )
     factory(name).solve(tiny, 0.1, 0)
@@ -239,7 +240,7 @@ def run(
                 for future in as_completed(futures):
                     results[futures[future]] = future.result()
                     bar.update()
-    return results
+    return [record for record in results if record is not None]  # every slot is filled above
 
 
 # -- files -----------------------------------------------------------------------
@@ -258,17 +259,18 @@ def write_csv(rows: Iterable[Mapping | Record], path) -> None:
     The columns are the union of the rows' keys in order of first appearance;
     a row without a column leaves it empty.
     """
-    rows = [dataclasses.asdict(row) if isinstance(row, Record) else dict(row) for row in rows]
-    fields = list(dict.fromkeys(key for row in rows for key in row))
+    table = [dataclasses.asdict(row) if isinstance(row, Record) else dict(row) for row in rows]
+    fields = list(dict.fromkeys(key for row in table for key in row))
     with Path(path).open("w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=fields, restval="")
         writer.writeheader()
-        writer.writerows(rows)
+        writer.writerows(table)
 
 
 def read_records(path) -> list[Record]:
     """Read back the records written by ``write_csv(records, path)``."""
-    types = {field.name: field.type for field in dataclasses.fields(Record)}
-    convert = {"str": str, "float": float, "int": int, "bool": lambda text: text == "True"}
+    types = {field.name: str(field.type) for field in dataclasses.fields(Record)}  # names: future annotations
+    convert: dict[str, Callable[[str], Any]] = {"str": str, "float": float, "int": int}
+    convert["bool"] = lambda text: text == "True"
     with Path(path).open(newline="") as handle:
         return [Record(**{key: convert[types[key]](row[key]) for key in types}) for row in csv.DictReader(handle)]

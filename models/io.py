@@ -113,14 +113,14 @@ def instance_from_dict(data, name: str = "") -> Instance:
     alpha = _number(data.get("alpha", 0.01), "alpha", minimum=0)
     beta = _number(data.get("beta", 0.1), "beta", minimum=0)
     return Instance(
-        depot=depot,
+        depot=np.asarray(depot),
         xy=np.array(xy).reshape(-1, 2),
-        prize=prize,
-        demand=demand,
-        capacity=capacity,
-        range=range_,
-        start=start,
-        end=end,
+        prize=np.asarray(prize),
+        demand=np.asarray(demand),
+        capacity=np.asarray(capacity),
+        range=np.asarray(range_),
+        start=np.asarray(start),
+        end=np.asarray(end),
         alpha=alpha,
         beta=beta,
         name=str(data.get("name", name)),

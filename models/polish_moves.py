@@ -166,7 +166,7 @@ def _apply_best(state: PolishState, delta: np.ndarray, move) -> bool:
     flat = delta.reshape(len(delta), -1)
     best = flat.argmin(1)  # [K]
     improved = False
-    for k in np.flatnonzero(flat[np.arange(len(flat)), best] < -EPS):
+    for k in np.flatnonzero(flat[np.arange(len(flat)), best] < -EPS).tolist():
         index = np.unravel_index(best[k], delta.shape[1:])
         route = move(state.routes[k], *(int(x) for x in index))
         if route_length(state.instance, k, route) < state.length[k] - EPS and state.fits(k, route):

@@ -93,8 +93,8 @@ class Instance:
     demand: np.ndarray
     capacity: np.ndarray
     range: np.ndarray
-    start: np.ndarray | None = None
-    end: np.ndarray | None = None
+    start: np.ndarray = None  # type: ignore[assignment]  # None: the depot, set in __post_init__
+    end: np.ndarray = None  # type: ignore[assignment]  # None: the depot, set in __post_init__
     alpha: float = 0.01
     beta: float = 0.1
     name: str = field(default="")

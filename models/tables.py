@@ -288,8 +288,8 @@ def chao_table(records: Iterable, bks: Mapping[str, float]) -> tuple[str, list[d
     for name, cells in by_instance.items():
         line = [name, _num(cells["bks"], 0)]
         for p in planners:
-            row = cells.get(p)
-            line += [_num(row["prize"], 0), _num(row["gap_pct"])] if row else ["", ""]
+            run = cells.get(p)
+            line += [_num(run["prize"], 0), _num(run["gap_pct"])] if run else ["", ""]
         lines.append(line)
     blocks.append("### Per instance\n\n" + markdown_table(header, lines))
     if notes:

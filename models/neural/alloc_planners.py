@@ -197,7 +197,8 @@ class MCTSPlanner(_Learned):
         share = _SEARCH_SHARE if final_pomo else _SEARCH_SHARE_SAMPLED if sampled else _SEARCH_SHARE_ALONE
         search_deadline = Deadline(max(time_limit * share - deadline.elapsed(), 1e-3))
         scorer = AllocationScorer(instance, router, pomo=self.pomo and self.value_pomo)
-        fallback = (-np.inf, None)  # J and labels of the K-Means allocation, scored as the search scores
+        # J and labels of the K-Means allocation, scored as the search scores
+        fallback: tuple[float, np.ndarray] | None = None
         if self.kmeans_candidate:
             from ..planners.allocation import KMeansAllocator
 
@@ -205,7 +206,7 @@ class MCTSPlanner(_Learned):
                 labels = KMeansAllocator().allocate(instance, np.random.default_rng(seed))  # as kmeans+trans
                 fallback = (float(scorer.score([labels])[0][0]), labels)
         result = search_allocation(instance, allocator, scorer, config, search_deadline, np.random.default_rng(seed))
-        if fallback[0] > result.value:
+        if fallback is not None and fallback[0] > result.value:
             result = replace(result, labels=fallback[1], value=fallback[0])
         uavs = len(np.unique(result.labels[result.labels >= 0]))
         per_route = scorer.seconds / max(scorer.routed, 1)  # one leaf sub-problem, as the search routed it

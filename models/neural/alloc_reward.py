@@ -64,7 +64,7 @@ def routed_objectives(
             subs.append(Subproblem(inst, k, targets))
             owner.append((m, k))
     routed = route_subproblems(subs, policy, pomo, **sampling) if subs else []
-    routes = [[() for _ in range(inst.num_uavs)] for inst in instances]
+    routes: list[list[tuple[int, ...]]] = [[() for _ in range(inst.num_uavs)] for inst in instances]
     for (m, k), r in zip(owner, routed, strict=True):
         routes[m][k] = r.route
     plans = [tuple(r) for r in routes]
@@ -111,7 +111,7 @@ class AllocationScorer:
             self.routed += len(missing)
         plans, values = [], []
         for jobs in keyed:
-            routes = [()] * inst.num_uavs
+            routes: list[tuple[int, ...]] = [()] * inst.num_uavs
             for k, key, _ in jobs:
                 routes[k] = self.cache[(k, key)]
             plans.append(tuple(routes))

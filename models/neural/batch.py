@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import fields, replace
-from typing import Self
+from dataclasses import Field, fields, replace
+from typing import Any, ClassVar, Self
 
 import torch
 
@@ -18,6 +18,8 @@ class TensorBatch:
     """
 
     xy: torch.Tensor
+    # Set by @dataclass on each subclass; declared so that type checkers take a batch for a dataclass.
+    __dataclass_fields__: ClassVar[dict[str, Field[Any]]]
 
     @property
     def size(self) -> int:
@@ -26,7 +28,7 @@ class TensorBatch:
 
     def map(self, change: Callable[[torch.Tensor], torch.Tensor]) -> Self:
         """The batch with ``change`` applied to every field."""
-        return replace(self, **{f.name: change(getattr(self, f.name)) for f in fields(self)})  # type: ignore[arg-type]
+        return replace(self, **{f.name: change(getattr(self, f.name)) for f in fields(self)})
 
     def to(self, device: torch.device | str) -> Self:
         """The batch on ``device``."""

@@ -166,7 +166,9 @@ class CactTask(TaskBase):
             self.allocator.load_state_dict(start.state_dict())
         self.baseline = RolloutBaseline(self.allocator)
         self.router = _router(config, device)
-        self.trained, self.trained_router = self.allocator, self.router  # wrapped by distribute()
+        # The networks the steps run: wrapped by distribute() (DistributedDataParallel) in a data-parallel run.
+        self.trained: torch.nn.Module = self.allocator
+        self.trained_router: torch.nn.Module = self.router
         self.optimizers = {
             "allocator": torch.optim.Adam(self.allocator.parameters(), lr=config.lr),
             "router": torch.optim.Adam(self.router.parameters(), lr=config.router_lr),
@@ -205,6 +207,7 @@ class CactTask(TaskBase):
         """
         config, rank = self.config, rank if world > 1 else -1
         phase = config.phase(step)
+        subs: list[Subproblem]
         if phase is Phase.IMITATION:
             reward, subs = -self.imitation_step(step, rank), []
         else:

@@ -143,6 +143,7 @@ class _Search:
         result = allocation_rollout(
             self.policy, batch, Greedy(), states, self.encoded.expand(m), self.config.virtual_agent
         )
+        assert result.first_log_probs is not None, "expanded states have a step left"  # internal invariant
         priors = result.first_log_probs.exp().cpu().numpy().astype(float)  # [M, A]
         actions = result.state.actions.cpu().numpy()  # [M, N_max]
         values, _ = self.scorer.score(AllocEnv(batch).labels(result.state.actions))
@@ -191,8 +192,9 @@ class _Search:
         leaves: dict[tuple[int, int], tuple[_Node, int, list]] = {}
         done = 0
         for _ in range(count):
-            node, path = root, []
-            while not node.terminal:  # 1. selection
+            node: _Node | None = root
+            path: list[tuple[_Node, int]] = []
+            while node is not None and not node.terminal:  # 1. selection
                 a = self._puct(node)
                 path.append((node, a))
                 if a in node.children:

@@ -79,8 +79,8 @@ def draw_subproblem(config: SubproblemConfig, rng: np.random.Generator) -> Subpr
         xy=xy,
         prize=rng.uniform(*config.prize, size=len(xy)),
         demand=rng.uniform(*config.demand, size=len(xy)),
-        capacity=[capacity],
-        range=[range_],
+        capacity=np.array([capacity]),
+        range=np.array([range_]),
         end=end[None],
         alpha=config.alpha,
     )

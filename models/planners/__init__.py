@@ -22,7 +22,7 @@ import dataclasses
 from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from .base import VIRTUAL_AGENT, Allocator, Deadline, Planner, Router
 
@@ -187,17 +187,21 @@ def get_planner(name: str) -> Planner:
     return build_planner(name)
 
 
-def _fields(planner: object) -> set[str]:
-    return {f.name for f in dataclasses.fields(planner)} if dataclasses.is_dataclass(planner) else set()  # type: ignore[arg-type]
+def _is_dataclass_object(value: object) -> bool:
+    return dataclasses.is_dataclass(value) and not isinstance(value, type)
 
 
-def _with_options(planner, name: str, options: str, shown: str = ""):
+def _fields(planner: Any) -> set[str]:
+    return {f.name for f in dataclasses.fields(planner)} if _is_dataclass_object(planner) else set()
+
+
+def _with_options(planner: Any, name: str, options: str, shown: str = "") -> Any:
     """``planner`` with the fields of ``key=value:...`` replaced and its name set to ``name``
     (errors quote ``shown``, default ``name``)."""
-    if not dataclasses.is_dataclass(planner):
+    if not _is_dataclass_object(planner):
         raise ValueError(f"planner '{name.partition(':')[0]}' takes no options.")
     names = _fields(planner)
-    if "name" not in names and "router" in names and dataclasses.is_dataclass(planner.router):
+    if "name" not in names and "router" in names and _is_dataclass_object(planner.router):
         # <allocation>+<router> is named after its parts: the options are the router's.
         routing = f"{planner.router.name}:{name.partition(':')[2]}"
         return dataclasses.replace(planner, router=_with_options(planner.router, routing, options, name))
@@ -209,6 +213,7 @@ def _with_options(planner, name: str, options: str, shown: str = ""):
         if not sep or key not in fields:
             raise ValueError(f"bad planner option '{item}' in '{shown}' (options: {', '.join(sorted(fields))}).")
         current = getattr(planner, key)
+        value: object
         try:
             if isinstance(current, bool):
                 if text.lower() not in ("true", "false", "1", "0"):

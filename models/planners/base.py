@@ -27,7 +27,9 @@ VIRTUAL_AGENT = -1
 class Planner(Protocol):
     """Anything that plans a whole mission."""
 
-    name: str
+    @property
+    def name(self) -> str:
+        """The planner's registered name (read-only, so frozen dataclasses satisfy the protocol)."""
 
     def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
         """A feasible plan within ``time_limit`` seconds; the same plan for the same seed
@@ -37,7 +39,9 @@ class Planner(Protocol):
 class Allocator(Protocol):
     """Assigns every target to a UAV (0..K-1) or to the virtual agent (-1)."""
 
-    name: str
+    @property
+    def name(self) -> str:
+        """The planner's registered name (read-only, so frozen dataclasses satisfy the protocol)."""
 
     def allocate(self, instance: Instance, rng: np.random.Generator) -> np.ndarray:
         """Integer labels, shape (N,), each in -1..K-1."""
@@ -51,7 +55,9 @@ class Router(Protocol):
     ``uav``'s capacity and range (with :data:`models.problem.TOLERANCE`).
     """
 
-    name: str
+    @property
+    def name(self) -> str:
+        """The planner's registered name (read-only, so frozen dataclasses satisfy the protocol)."""
 
     def route(self, instance: Instance, uav: int, targets: np.ndarray, time_limit: float, seed: int) -> tuple[int, ...]:
         """Target indices (a subset of ``targets``) in visiting order."""
@@ -61,7 +67,9 @@ class Router(Protocol):
 class BatchRouter(Protocol):
     """A router that routes several UAVs of one instance in one call (e.g. one batched network pass)."""
 
-    name: str
+    @property
+    def name(self) -> str:
+        """The planner's registered name (read-only, so frozen dataclasses satisfy the protocol)."""
 
     def route_batch(
         self, instance: Instance, jobs: Sequence[tuple[int, np.ndarray]], time_limit: float, seed: int

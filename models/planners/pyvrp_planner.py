@@ -104,7 +104,7 @@ class PyVRPPlanner:
         if instance.num_targets == 0:
             return Plan.empty(instance, self.name, deadline.elapsed())
         data = self._problem_data(instance, pyvrp)
-        stop = _Until(deadline.at - _MARGIN_S - _MARGIN_SHARE * time_limit)
+        stop: _Until | MultipleCriteria = _Until(deadline.at - _MARGIN_S - _MARGIN_SHARE * time_limit)
         if self.max_iterations is not None:
             stop = MultipleCriteria([stop, MaxIterations(self.max_iterations)])
         with warnings.catch_warnings():
@@ -115,7 +115,7 @@ class PyVRPPlanner:
             result = pyvrp.solve(data, stop, seed=seed, collect_stats=False, display=False, initial_solution=start)
         # Vehicle type k is UAV k; client i is target i. Rounding is conservative, so a
         # feasible PyVRP solution should need no repair; an infeasible one gets repaired.
-        routes = [()] * instance.num_uavs
+        routes: list[tuple[int, ...]] = [()] * instance.num_uavs
         for route in result.best.routes():
             routes[route.vehicle_type()] = tuple(activity.idx for activity in route if activity.is_client())
         return Plan(repair_routes(instance, routes), self.name, deadline.elapsed())
