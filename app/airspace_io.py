@@ -205,7 +205,9 @@ def zones_from_ed269(
 def _projection(part: dict, where: str, circle_vertices: int) -> Polygon:
     """A UASZone geometry's horizontal projection (Polygon, or Circle as a circumscribed polygon)."""
     projection = part.get("horizontalProjection") if isinstance(part, dict) else None
-    kind = projection.get("type") if isinstance(projection, dict) else None
+    if not isinstance(projection, dict):
+        projection = {}
+    kind = projection.get("type")
     if kind == "Polygon":
         return _zone(projection, where, "").geometry
     if kind == "Circle":

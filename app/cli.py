@@ -249,6 +249,9 @@ def _cmd_train(args) -> None:
     config = args.config or f"configs/{args.model}.json"
     out = args.out or f"out/{args.model}_run"
     command = f"uavplan train {args.model} --config {config} --out {out}"  # kept for the manifest
+    from models.neural.training.loop import RunResult
+
+    result: RunResult
     if args.model == "cact":
         from models.neural.cact import train_cact
         from models.neural.cact_config import load_cact_config

@@ -15,9 +15,9 @@ import shutil
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, cast
 
-from sqlalchemy import and_, func, or_, select, update
+from sqlalchemy import CursorResult, Result, and_, delete, func, or_, select, update
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
@@ -80,6 +80,12 @@ class IdempotencyConflict(Exception):
 
 class Overloaded(Exception):
     """The planning queue is full: the mission was not stored."""
+
+
+def _rowcount(result: Result) -> int:
+    """Rows an UPDATE or DELETE matched (``Session.execute`` is typed to give a Result; for these
+    statements it gives a CursorResult, which holds the count)."""
+    return cast(CursorResult, result).rowcount
 
 
 def _hash(request: MissionCreate) -> str:
@@ -373,7 +379,7 @@ def finish_training_run(
     done = session.execute(
         update(Job).where(Job.id == job_id, Job.claim_token == token).values(status="done", lease_until=None)
     )
-    if done.rowcount != 1:
+    if _rowcount(done) != 1:
         session.rollback()
         return "lost"
     current = session.scalar(
@@ -461,7 +467,7 @@ def claim_job(session: Session, worker: str, lease_s: float) -> Claim | None:
                 attempts=Job.attempts + 1,
             )
         )
-        if result.rowcount != 1:
+        if _rowcount(result) != 1:
             session.rollback()
             return None
         session.commit()
@@ -480,7 +486,7 @@ def renew_lease(session: Session, claim: Claim, lease_s: float) -> bool:
         .values(lease_until=now + lease_s, heartbeat_at=now)
     )
     session.commit()
-    return result.rowcount == 1
+    return _rowcount(result) == 1
 
 
 def job_subject(session: Session, job_id: int) -> str:
@@ -527,7 +533,7 @@ def _end_job(session: Session, claim: Claim, status: str) -> bool:
         .where(Job.id == claim.job_id, Job.claim_token == claim.token)
         .values(status=status, lease_until=None)
     )
-    return result.rowcount == 1
+    return _rowcount(result) == 1
 
 
 def finish_mission(session: Session, claim: Claim, mission_id: str, result: MissionResult) -> bool:
@@ -618,7 +624,7 @@ def revoke_api_key(session: Session, name: str) -> bool:
         update(ApiKey).where(ApiKey.name == name, ApiKey.revoked_at.is_(None)).values(revoked_at=time.time())
     )
     session.commit()
-    return result.rowcount == 1
+    return _rowcount(result) == 1
 
 
 def list_api_keys(session: Session) -> list[ApiKey]:
@@ -642,14 +648,14 @@ def beat(session: Session, worker: str) -> None:
     """Record that ``worker`` is alive now."""
     now_ = time.time()
     result = session.execute(update(WorkerBeat).where(WorkerBeat.name == worker).values(heartbeat_at=now_))
-    if result.rowcount == 0:
+    if _rowcount(result) == 0:
         session.add(WorkerBeat(name=worker, started_at=now_, heartbeat_at=now_))
     session.commit()
 
 
 def drop_worker(session: Session, worker: str) -> None:
     """Forget ``worker`` (it stopped)."""
-    session.execute(WorkerBeat.__table__.delete().where(WorkerBeat.name == worker))
+    session.execute(delete(WorkerBeat).where(WorkerBeat.name == worker))
     session.commit()
 
 
@@ -662,7 +668,11 @@ def live_workers(session: Session, stale_s: float) -> int:
 # Training runs
 def training_run_of_job(session: Session, job_id: int) -> TrainingRun:
     """The training run a ``train`` job runs."""
-    return session.get(TrainingRun, session.get(Job, job_id).training_run_id)
+    job = session.get(Job, job_id)
+    run = None if job is None else session.get(TrainingRun, job.training_run_id)
+    if run is None:
+        raise LookupError(f"job {job_id} runs no training run.")
+    return run
 
 
 def start_training_run(session: Session, job_id: int, *, pin_router: bool = False) -> tuple[int, dict]:
@@ -676,9 +686,9 @@ def start_training_run(session: Session, job_id: int, *, pin_router: bool = Fals
     options = dict(run.config)
     if pin_router and "router_weights" not in options:
         router = active_model(session, "router")
-        usable = router is not None and Path(router.path).is_file()
-        options["router_version_id"] = router.id if usable else None
-        options["router_weights"] = router.path if usable else None
+        pinned = router if router is not None and Path(router.path).is_file() else None
+        options["router_version_id"] = pinned.id if pinned is not None else None
+        options["router_weights"] = pinned.path if pinned is not None else None
         run.config = options
     run_id, run.status, run.progress = run.id, "running", {"step": 0, "steps": options["steps"]}
     session.commit()

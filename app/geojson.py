@@ -37,7 +37,7 @@ def routes_geojson(request: MissionCreate, result: MissionResult) -> dict:
     features = []
     for (start, end), uav in zip(request.bases(), result.uavs, strict=True):
         flown = uav.path or [_xy(start), *(_xy(targets[i]) for i in uav.targets), _xy(end)]
-        parts = split_at_antimeridian([tuple(p) for p in flown])
+        parts = split_at_antimeridian(list(flown))
         line = LineString(parts[0]) if len(parts) == 1 else MultiLineString(parts)
         flown_by.update(dict.fromkeys(uav.targets, uav.uav_id))
         properties = {

@@ -90,16 +90,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings_keys = {crud.key_sha256(key): name for name, key in cfg.client_keys().items()}
     app.state.ready = threading.Event()
     app.state.share_secret = cfg.share_secret or secrets.token_urlsafe(32)  # empty: links die with the process
-    app.add_exception_handler(RequestValidationError, _validation_error)
+    # Starlette types a handler as taking any Exception; each of ours takes the one class it is registered for.
+    app.add_exception_handler(RequestValidationError, _validation_error)  # type: ignore[arg-type]
     app.add_exception_handler(OperationalError, _unavailable)
     app.add_exception_handler(InterfaceError, _unavailable)
     app.add_exception_handler(PoolTimeout, _unavailable)
     app.add_exception_handler(crud.Overloaded, _overloaded)
-    app.add_exception_handler(StarletteHTTPException, _http_error)
+    app.add_exception_handler(StarletteHTTPException, _http_error)  # type: ignore[arg-type]
     for module in (health, missions, maps, models, admin):
         app.include_router(module.router)
     app.mount("/static", StaticFiles(directory=Path(__file__).parent / "static"), name="static")
-    app.openapi = lambda: _openapi(app)
+    app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]  # FastAPI's documented way to extend the schema
     origins = [o.strip() for o in cfg.cors_origins.split(",") if o.strip()]
     if origins:
         from fastapi.middleware.cors import CORSMiddleware

@@ -150,7 +150,8 @@ def plan_mission(
     at_hand = _at_hand(router, allocator)
     name = resolve(request.planner or DEFAULT_PLANNER, at_hand)
     spec = planner_spec(name)
-    used = {kind: at_hand[kind] for kind in spec.needs}  # the versions it plans with, the recorded one first
+    # The versions it plans with, the recorded one first.
+    used: dict[str, VersionFile] = {kind: at_hand[kind] for kind in spec.needs}
     limit = planner_time_limit(time_budget_s, overhead_s)
     if air is not None:  # the obstacle metric's time (~2 s at N = 1000, 20 zones) comes off the budget
         limit = planner_time_limit(max(time_budget_s - (time.perf_counter() - t0), 0.1), overhead_s)

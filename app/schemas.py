@@ -21,6 +21,7 @@ from pydantic import (
     field_validator,
     model_serializer,
 )
+from pydantic.config import JsonDict
 
 __all__ = [
     "ApiKeyCreate",
@@ -51,6 +52,7 @@ __all__ = [
     "UAVSummary",
     "UnservedReason",
     "UnservedTarget",
+    "epoch_time",
     "rfc3339",
 ]
 
@@ -77,10 +79,15 @@ MAX_MARGIN_M = 5000.0
 Status = Literal["queued", "running", "done", "failed"]
 
 
+def epoch_time(seconds: float) -> datetime:
+    """Epoch seconds (as stored) as an aware UTC datetime (as a :data:`Timestamp` holds it)."""
+    return datetime.fromtimestamp(seconds, UTC)
+
+
 def _from_epoch(value: object) -> object:
     """Stored times are epoch seconds (floats): read them as aware UTC datetimes."""
     if isinstance(value, int | float) and not isinstance(value, bool):
-        return datetime.fromtimestamp(value, UTC)
+        return epoch_time(value)
     return value
 
 
@@ -143,7 +150,7 @@ def _unique_ids(items: list, what: str) -> list:
     return items
 
 
-_EXAMPLE = {
+_EXAMPLE: JsonDict = {
     "depot": {"lon": 8.5417, "lat": 47.3769},
     "targets": [
         {"id": "T1", "lon": 8.55, "lat": 47.38, "prize": 1.0, "demand": 0.8},

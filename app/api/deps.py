@@ -13,7 +13,7 @@ import hmac
 import threading
 import time
 from collections.abc import Iterator
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -45,7 +45,7 @@ def _same(a: str, b: str) -> bool:
     return hmac.compare_digest(a.encode("utf-8", "surrogatepass"), b.encode("utf-8", "surrogatepass"))
 
 
-def auth_mode(request: Request) -> str:
+def auth_mode(request: Request) -> Literal["keys", "open"]:
     """``keys`` when any client key is configured (settings or database), else ``open``."""
     state = request.app.state
     if state.settings_keys:

@@ -20,6 +20,7 @@ from ...schemas import (
     Message,
     RetrainCreate,
     TrainingRunPublic,
+    epoch_time,
 )
 from ..deps import AdminDep, SessionDep, SettingsDep, forget_key_cache
 from .missions import BODY_ERRORS
@@ -102,7 +103,12 @@ def read_api_keys(session: SessionDep, settings: SettingsDep) -> ApiKeysPublic:
     """Every client: those of API_KEYS and those added here (revoked ones with ``revoked_at``); no keys."""
     data = [ApiKeyPublic(name=n, source="settings", created_at=None, revoked_at=None) for n in settings.client_keys()]
     data += [
-        ApiKeyPublic(name=k.name, source="database", created_at=k.created_at, revoked_at=k.revoked_at)
+        ApiKeyPublic(
+            name=k.name,
+            source="database",
+            created_at=epoch_time(k.created_at),
+            revoked_at=None if k.revoked_at is None else epoch_time(k.revoked_at),
+        )
         for k in crud.list_api_keys(session)
     ]
     return ApiKeysPublic(data=data, count=len(data))

@@ -4,6 +4,8 @@ plan: started, the database answers and a worker has a heartbeat younger than WO
 
 from __future__ import annotations
 
+from typing import Literal
+
 import anyio
 from anyio.to_thread import run_sync
 from fastapi import APIRouter, Request, Response, status
@@ -11,6 +13,7 @@ from fastapi import APIRouter, Request, Response, status
 from ... import crud
 from ...schemas import Readiness
 from ..deps import auth_mode
+from .missions import Answers
 
 router = APIRouter(tags=["health"])
 
@@ -24,13 +27,13 @@ async def livez() -> dict[str, str]:
     return {"status": "ok"}
 
 
-def _probe(request: Request) -> tuple[int, str]:
+def _probe(request: Request) -> tuple[int, Literal["keys", "open"]]:
     settings = request.app.state.settings
     with request.app.state.sessions() as session:
         return crud.live_workers(session, settings.worker_stale_s), auth_mode(request)
 
 
-_UNREADY = {503: {"model": Readiness, "description": "Starting, database unavailable, or no live worker"}}
+_UNREADY: Answers = {503: {"model": Readiness, "description": "Starting, database unavailable, or no live worker"}}
 
 
 @router.get("/readyz", response_model=Readiness, responses=_UNREADY)
@@ -39,7 +42,7 @@ async def readyz(request: Request, response: Response) -> Readiness:
     try:
         with anyio.fail_after(3):
             workers, auth = await run_sync(_probe, request, limiter=_PROBE, abandon_on_cancel=True)
-        database = "ok"
+        database: Literal["ok", "unavailable"] = "ok"
     except Exception:
         workers, auth, database = 0, "keys" if request.app.state.settings_keys else "open", "unavailable"
     started = request.app.state.ready.is_set()
@@ -47,7 +50,7 @@ async def readyz(request: Request, response: Response) -> Readiness:
     if not ok:
         response.status_code = status.HTTP_503_SERVICE_UNAVAILABLE
         response.headers["Retry-After"] = str(request.app.state.settings.retry_after_s)
-    state = "ok" if ok else "starting" if not started else "unavailable"
+    state: Literal["ok", "unavailable", "starting"] = "ok" if ok else "starting" if not started else "unavailable"
     return Readiness(status=state, database=database, workers=workers, auth=auth)
 
 

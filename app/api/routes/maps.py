@@ -16,7 +16,7 @@ from pydantic import BaseModel, Field
 
 from ... import crud
 from ...mapview import map_html
-from ...schemas import Message, Timestamp
+from ...schemas import Message, Timestamp, epoch_time
 from ...share_tokens import check_share_token, make_share_token
 from ..deps import BearerDep, ClientDep, SessionDep, SettingsDep, require_client
 from .missions import _NOT_FOUND, COMMON, MissionId, finished_geojson
@@ -79,4 +79,4 @@ def read_map_link(
     expires_at = int(time.time()) + settings.share_ttl_s
     token = make_share_token(mission_id, request.app.state.share_secret, expires_at=expires_at)
     url = request.url_for("read_map", mission_id=mission_id).include_query_params(token=token)
-    return MapLink(url=str(url), expires_at=expires_at)
+    return MapLink(url=str(url), expires_at=epoch_time(expires_at))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import time
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, HTTPException, Path, Query, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
@@ -28,14 +28,16 @@ MissionId = Annotated[str, Path(min_length=1, max_length=64, description="The mi
 WaitQuery = Annotated[bool, Query(description="Wait for the plan (201), or answer 202 at once.")]
 IdempotencyKey = Annotated[str | None, Header(max_length=255)]
 
+#: A route's documented answers (FastAPI's ``responses=``): status code -> OpenAPI response fields.
+Answers = dict[int | str, dict[str, Any]]
 #: Answers of every route that takes a body, beside its own.
-BODY_ERRORS = {
+BODY_ERRORS: Answers = {
     400: {"model": Message, "description": "The body could not be read (not UTF-8 / not JSON)"},
     413: {"model": Message, "description": "Request body over MAX_BODY_BYTES"},
     422: {"description": "Invalid request: the field and the reason"},
 }
 #: Answers every client route may give beside its own.
-COMMON = {
+COMMON: Answers = {
     401: {"model": Message, "description": "Client keys are configured and none (or a wrong one) was sent"},
     503: {"model": Message, "description": "Database unavailable or overloaded; see Retry-After"},
 }
@@ -104,7 +106,7 @@ def _submit(request: Request, body: MissionCreate, key: str | None, owner: str |
 
 
 #: Answers of POST /plan (and of replan) beside 201.
-PLAN_ANSWERS = {
+PLAN_ANSWERS: Answers = {
     200: {"model": MissionPublic, "description": "Idempotent retry: the mission first created with this key"},
     202: {"model": MissionPublic, "description": "Accepted (?wait=false, or not finished within the wait)"},
     409: {"model": Message, "description": "Idempotency-Key reused with a different body"},
