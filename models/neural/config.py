@@ -209,6 +209,11 @@ class TrainConfig:
         if self.device not in DEVICES:
             raise ValueError(f"device must be one of {', '.join(DEVICES)}.")
 
+    @property
+    def steps(self) -> int:
+        """Optimiser steps in total (a field or a sum of phases in each run's own config)."""
+        raise NotImplementedError(f"{type(self).__name__} does not say how many steps it runs.")
+
     def to_dict(self) -> dict:
         """The JSON form (nested objects for :attr:`parts`, ranges as lists)."""
         return json.loads(json.dumps(asdict(self)))

@@ -134,7 +134,7 @@ def _solve_index(job: tuple[SubproblemConfig, TeacherBudget, int, int]) -> tuple
 def _shard_arrays(rows: list[tuple[Subproblem, tuple[int, ...]]], indices: range, width: int) -> dict:
     """The shard's arrays (see the module docstring) from its solved sub-problems."""
     s = len(rows)
-    out = {
+    out: dict[str, np.ndarray] = {
         "index": np.asarray(indices, dtype=np.int64),
         "num_targets": np.zeros(s, np.int16),
         "xy": np.zeros((s, width, 2)),
@@ -330,8 +330,8 @@ class TeacherSet:
             xy=a["xy"][row, :m],
             prize=a["prize"][row, :m],
             demand=a["demand"][row, :m],
-            capacity=[a["capacity"][row]],
-            range=[a["range"][row]],
+            capacity=np.array([a["capacity"][row]]),
+            range=np.array([a["range"][row]]),
             start=a["start"][row][None],
             end=a["end"][row][None],
             alpha=float(a["alpha"][row]),

@@ -24,6 +24,7 @@ from __future__ import annotations
 import contextlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import torch
@@ -119,7 +120,8 @@ def pomo_step(
         batch = augment(build_batch([normalise(s) for s in part]).to(device), views)  # len(part) * views rows
         # Under DDP, gradients are averaged over the processes once, at the last part's backward.
         sync = index == len(parts) - 1 or not isinstance(model, DistributedDataParallel)
-        with contextlib.nullcontext() if sync else model.no_sync():
+        # Not ``sync`` only under DDP (the isinstance above), which mypy does not carry through ``sync``.
+        with contextlib.nullcontext() if sync else cast(DistributedDataParallel, model).no_sync():
             result = model(batch, Sampling(generator))
             shaped = training_reward(result, batch, length_weight).view(len(part), views)  # [part, aug]
             reinforce_loss(shared_baseline(shaped), result.log_prob, rollouts).backward()
@@ -181,9 +183,9 @@ class RouterTask(TaskBase):
             from .supervised import size_parts, supervised_step
 
             rows = self.teacher.rows(step, config.batch_size, config.seed, rank, world)
-            parts = size_parts(self.teacher, rows, config.chunks)
+            row_parts = size_parts(self.teacher, rows, config.chunks)
             views = config.num_augmentations
-            return -supervised_step(self.model, self.optimizer, self.teacher, parts, views, config.max_grad_norm)
+            return -supervised_step(self.model, self.optimizer, self.teacher, row_parts, views, config.max_grad_norm)
         rng = np.random.default_rng([config.seed, step, rank])
         subs = draw_subproblems(config.data, config.batch_size, rng)
         generator = torch.Generator(self.device).manual_seed(int(rng.integers(2**62)))

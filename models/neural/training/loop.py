@@ -61,9 +61,11 @@ class Task(Protocol):
 
     #: The ``uavplan train`` sub-command (also the progress bar's label).
     kind: str
-    #: Columns of ``log.csv``: ``step``, the kind's own (:meth:`log_fields`), ``train_reward``,
-    #: ``val_reward``, ``wall_s`` in any order.
-    log_columns: tuple[str, ...]
+
+    @property
+    def log_columns(self) -> tuple[str, ...]:
+        """Columns of ``log.csv``: ``step``, the kind's own (:meth:`log_fields`), ``train_reward``,
+        ``val_reward``, ``wall_s`` in any order (read-only: a task's class constant)."""
 
     @property
     def config(self) -> TrainConfig:

@@ -23,9 +23,11 @@ import csv
 import json
 from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 from ...hashing import file_sha256
 from ..checkpoint import Checkpoint, load_checkpoint, manifest_path
+from ..config import TrainConfig
 
 __all__ = [
     "BEST",
@@ -50,6 +52,8 @@ INIT = "init.json"
 COMMAND = "command.txt"
 #: Columns of ``log.csv`` that hold text (the others are numbers).
 _TEXT_COLUMNS = frozenset({"phase"})
+#: The config class of one run kind (router or cact), as :func:`export_run` reads it back.
+RunConfig = TypeVar("RunConfig", bound=TrainConfig)
 
 
 def load_start(path: str | Path, loader, architecture, field: str, part: str, device):
@@ -130,10 +134,10 @@ def read_log(run_dir: Path) -> list[dict]:
 def export_run(
     run_dir: str | Path,
     kind: str,
-    config_cls,
+    config_cls: type[RunConfig],
     which: str,
-    write: Callable[[Checkpoint, object], Path | dict[str, Path]],
-    metrics: Callable[[Checkpoint, object, list[dict]], dict],
+    write: Callable[[Checkpoint, RunConfig], Path | dict[str, Path]],
+    metrics: Callable[[Checkpoint, RunConfig, list[dict]], dict],
     init_key: str,
 ) -> Path:
     """Write a run's ``best`` (or ``latest``) checkpoint as weights plus their manifest; returns its path.
