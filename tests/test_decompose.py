@@ -176,8 +176,8 @@ def test_auto_plan_is_the_chosen_planners_plan():
 
 
 def test_progress_reports_every_round_with_a_j_that_never_drops():
-    """on_progress hears the construction, then each round and the exchange, with the plan's J (never lower than before),
-    and the last J reported is the returned plan's."""
+    """on_progress hears the construction, then each round and the exchange, with the plan's J (never
+    lower than before), and the last J reported is the returned plan's."""
     instance = mission(120, 6, 3)
     heard: list[tuple[str, float]] = []
     planner = DecomposePlanner(rounds=3, on_progress=lambda phase, best: heard.append((phase, best)))
