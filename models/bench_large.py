@@ -3,7 +3,7 @@
 ``uavplan bench`` puts the depot at the centre of the unit square and runs many
 planners side by side; the large-mission benchmark measures missions of the paper's
 distribution (Section 5.1) whose depot (every UAV's base) is drawn uniformly in the
-square (:func:`missions`), one run at a time, each in a fresh forked process so that
+square (:func:`missions`), one run at a time, each in a fresh spawned process so that
 its peak resident memory is its own (:func:`measure`). Plans are scored in the calling
 process by :func:`models.bench.score`. :func:`knapsack_bound` bounds J from above.
 """
@@ -81,14 +81,15 @@ def _run_fresh(name: str, instance: Instance, time_limit: float, seed: int) -> t
 
 
 def measure(name: str, instance: Instance, time_limit: float, seed: int) -> Measured:
-    """Solve ``instance`` with planner ``name`` in a fresh forked process, then score the plan here.
+    """Solve ``instance`` with planner ``name`` in a fresh process, then score the plan here.
 
-    The plan is scored on a copy of the instance, so no distance matrix the scoring builds stays
-    cached on ``instance``.
+    The process is spawned, not forked: a fork of a process that has run OpenMP code (K-Means in
+    scikit-learn, torch) can hang in the child on the copied thread pool. The plan is scored on a
+    copy of the instance, so no distance matrix the scoring builds stays cached on ``instance``.
     """
     if not time_limit > 0:
         raise ValueError("time_limit must be positive.")
-    with ProcessPoolExecutor(max_workers=1, mp_context=get_context("fork")) as pool:
+    with ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn")) as pool:
         plan, wall_s, own, children = pool.submit(_run_fresh, name, instance, time_limit, seed).result()
     record = score(instance.replace(), plan, set_name(instance), name, wall_s, time_limit)
     return Measured(record, own, children)

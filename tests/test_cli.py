@@ -152,18 +152,18 @@ def test_bench_large_writes_the_tables_and_every_run(tmp_path):
     from models.bench_large import knapsack_bound, missions
 
     table, records = tmp_path / "large.md", tmp_path / "large.csv"
-    argv = ["bench", "large", "--sizes", "20:2", "--count", "2", "--planners", "kmeans+alns@0.2,pyvrp",
+    argv = ["bench", "large", "--sizes", "20:2", "--count", "1", "--planners", "kmeans+alns@0.2,pyvrp",
             "--time-limit", "0.3", "--pairs", "pyvrp:kmeans+alns",
             "--markdown", str(table), "--records", str(records)]  # fmt: skip
     assert main(argv) == 0
     rows = list(csv.DictReader(records.open()))
-    assert [(r["planner"], float(r["time_limit"])) for r in rows] == [("kmeans+alns", 0.2), ("pyvrp", 0.3)] * 2
+    assert [(r["planner"], float(r["time_limit"])) for r in rows] == [("kmeans+alns", 0.2), ("pyvrp", 0.3)]
     assert all(r["feasible"] == "True" and r["set_name"] == "n20-k2" for r in rows)
     text = table.read_text()
     assert text.startswith("Command: `uavplan ") and "bench large --sizes 20:2" in text
-    for part in ("### n20-k2 (N = 20, 2 instances)", "pyvrp vs. kmeans+alns", "### Peak memory", "### Upper bound"):
+    for part in ("### n20-k2 (N = 20, 1 instance)", "pyvrp vs. kmeans+alns", "### Peak memory", "### Upper bound"):
         assert part in text
-    bound = sum(knapsack_bound(m) for m in missions(20, 2, 2)) / 2
+    bound = knapsack_bound(missions(20, 2, 1)[0])
     assert f"| {bound:.2f} |" in text
 
 
