@@ -27,17 +27,6 @@ __all__ = ["TEACHERS", "CactTrainConfig", "MissionConfig", "Phase", "load_cact_c
 TEACHERS = ("kmeans", "insertion")
 
 
-class Phase(StrEnum):
-    """The phase of a C-ACT step (Algorithm 1); its value is what ``log.csv`` writes."""
-
-    #: Phase 0: the imitation warm start (not in the paper).
-    IMITATION = "0"
-    #: Phase II (lines 15-30): the allocator alone, under the curriculum.
-    ALLOCATOR = "II"
-    #: Phase III (lines 32-37): allocator and router steps alternate.
-    JOINT = "III"
-
-
 @dataclass(frozen=True)
 class MissionConfig(TargetDistribution):
     """The training missions: the paper's distribution (Section 5.1) with N and K drawn per mission.
@@ -164,6 +153,17 @@ class CactTrainConfig(TrainConfig):
             return 1.0
         span = max(self.phase2_steps - 1, 1)
         return self.lambda_end + 0.5 * (self.lambda_start - self.lambda_end) * (1 + math.cos(math.pi * step / span))
+
+
+class Phase(StrEnum):
+    """The phase of a C-ACT step (Algorithm 1); its value is what ``log.csv`` writes."""
+
+    #: Phase 0: the imitation warm start (not in the paper).
+    IMITATION = "0"
+    #: Phase II (lines 15-30): the allocator alone, under the curriculum.
+    ALLOCATOR = "II"
+    #: Phase III (lines 32-37): allocator and router steps alternate.
+    JOINT = "III"
 
 
 def load_cact_config(path: str | Path) -> CactTrainConfig:

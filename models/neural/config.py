@@ -299,8 +299,8 @@ class RouterTrainConfig(TrainConfig):
     length_weight: float = 1.0
     init_weights: str = ""
     phase: RouterPhase = RouterPhase.POMO
-    teacher_data: str = ""
     teacher_size: int = 0
+    teacher_data: str = ""
     val_size: int = 256
     val_every: int = 100
     checkpoint_every: int = 25
