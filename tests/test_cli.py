@@ -44,8 +44,8 @@ def test_solve_in_a_fresh_process_keeps_its_time_limit(generated, tmp_path):
         capture_output=True, text=True, check=False,
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
-    # Start-up (imports of numpy, scipy, OR-Tools) takes ~3 s on an idle 2-core machine and 5 s under
-    # a load average of 7; a planner that ignored its limit would run for far longer.
+    # The whole process took 7.0 s (2 s of it planning) under a load average of 7 on 2 cores; a
+    # planner that ignored its limit would run far longer than 12 s.
     assert time.perf_counter() - start < 2 + 10
     assert "objective" in result.stdout
 
