@@ -80,11 +80,38 @@ class Settings(BaseSettings):
     poll_s: float = Field(default=0.2, gt=0, description="Idle workers look for jobs this often.")
     max_attempts: int = Field(default=3, gt=0, description="Claims of one job before its mission fails.")
     seed: int = Field(default=0, description="Planner seed.")
-    max_train_steps: int = Field(default=200, gt=0, description="Largest retraining run /admin/retrain accepts.")
+    max_train_steps: int = Field(
+        default=20_000,
+        gt=0,
+        description="Largest retraining run /admin/retrain accepts (about 4 s per step of 64 router sub-problems "
+        "on one CPU core; a GPU worker is far faster).",
+    )
+    holdout_missions: int = Field(
+        default=20,
+        ge=1,
+        description="A retraining on stored missions keeps the most recent this many (of those its filter "
+        "selects) out of training and scores the new and the active version on them.",
+    )
+    holdout_budget_s: float = Field(
+        default=2.0,
+        gt=0,
+        description="Planner time limit per held-out mission when a retrained version is scored on them.",
+    )
+    activation_tolerance: float = Field(
+        default=0.005,
+        ge=0,
+        lt=1,
+        description="A version retrained on stored missions is activated only if it is at least as good on the "
+        "held-out missions and falls at most this share behind the active version on the fixed synthetic set.",
+    )
+    max_train_missions: int = Field(
+        default=2000, gt=0, description="Most stored missions one retraining learns from (the most recent)."
+    )
     train_config: Path = Field(
-        default=_ROOT / "configs" / "router.json",
-        description="Router training config a retraining starts from (the request sets steps and batch size); "
-        "its fixed validation set decides whether the new version becomes active.",
+        default=_ROOT / "configs" / "router_retrain.json",
+        description="Router training config a retraining starts from (the request sets steps and batch size, "
+        "the start weights and the stored missions); its fixed validation set is the one the shipped router "
+        "was measured on, and decides whether the new version becomes active (with the held-out missions).",
     )
     cact_config: Path = Field(
         default=_ROOT / "configs" / "cact.json",

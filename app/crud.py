@@ -31,6 +31,7 @@ __all__ = [
     "SHIPPED_FILES",
     "Claim",
     "ClientKeyExists",
+    "HoldoutScores",
     "IdempotencyConflict",
     "Outcome",
     "Overloaded",
@@ -41,10 +42,13 @@ __all__ = [
     "add_api_key",
     "allocator_validation_set_key",
     "beat",
+    "better_version",
+    "cancel_training_run",
     "claim_job",
     "client_of_key",
     "create_training_run",
     "drop_worker",
+    "end_cancelled_training_run",
     "fail_job",
     "file_sha256",
     "finish_mission",
@@ -64,10 +68,13 @@ __all__ = [
     "register_shipped_weights",
     "renew_lease",
     "revoke_api_key",
+    "select_training_missions",
     "set_callback",
     "set_progress",
     "start_planning",
+    "stored_plans",
     "submit_mission",
+    "training_run_cancelled",
     "validation_set_key",
 ]
 
@@ -340,8 +347,9 @@ def create_training_run(session: Session, model: str, config: dict) -> TrainingR
 
 
 #: How a training run ended: its version became active, was kept inactive, the job was no longer
-#: this worker's (``lost``), or another version became active since the baseline was scored (``stale``).
-Outcome = Literal["activated", "kept", "lost", "stale"]
+#: this worker's (``lost``), another version became active since the baseline was scored (``stale``),
+#: or the run was cancelled meanwhile (nothing registered).
+Outcome = Literal["activated", "kept", "lost", "stale", "cancelled"]
 
 
 @dataclass(frozen=True)
@@ -357,6 +365,34 @@ class TrainedVersion:
     kind: str = "router"
 
 
+@dataclass(frozen=True)
+class HoldoutScores:
+    """Mean objective of the new (``trained``) and the active (``baseline``; None: not scored) version on a
+    run's ``missions`` held-out stored missions, each planned as the service plans with that version."""
+
+    missions: int
+    trained: float
+    baseline: float | None
+
+
+def better_version(
+    val_reward: float, baseline_reward: float | None, holdout: HoldoutScores | None, tolerance: float
+) -> bool:
+    """The activation rule: whether a new version replaces the active one.
+
+    Without held-out missions (a run on synthetic data): ``val_reward >= baseline_reward`` on the fixed
+    validation set. With them: at least as good on the held-out missions, and on the fixed set at most
+    ``tolerance`` (a share of the baseline's magnitude) behind. A baseline that could not be scored
+    (None) is beaten.
+    """
+    if baseline_reward is not None:
+        if holdout is None and val_reward < baseline_reward:
+            return False
+        if holdout is not None and val_reward < baseline_reward - tolerance * abs(baseline_reward):
+            return False
+    return holdout is None or holdout.baseline is None or holdout.trained >= holdout.baseline
+
+
 def finish_training_run(
     session: Session,
     *,
@@ -367,14 +403,15 @@ def finish_training_run(
     baseline_id: int | None,
     baseline_reward: float | None,
     progress: dict,
+    holdout: HoldoutScores | None = None,
+    tolerance: float = 0.0,
 ) -> Outcome:
     """Register a run's version and end its job, in one transaction; commits unless lost or stale.
 
-    The version becomes active iff there was no active version of its kind (``baseline_id`` None), the
-    baseline's weights could not be scored (``baseline_reward`` None), or
-    ``trained.val_reward >= baseline_reward``, both measured on the same validation set. All of
-    it holds only while ``baseline_id`` is still the active version: otherwise nothing is written
-    and the answer is ``stale`` (score the new active version and call again).
+    The version becomes active iff there was no active version of its kind (``baseline_id`` None) or
+    :func:`better_version` says so, every score of both measured on the same sets. All of it holds
+    only while ``baseline_id`` is still the active version: otherwise nothing is written and the
+    answer is ``stale`` (score the new active version and call again).
     """
     done = session.execute(
         update(Job).where(Job.id == job_id, Job.claim_token == token).values(status="done", lease_until=None)
@@ -382,6 +419,10 @@ def finish_training_run(
     if _rowcount(done) != 1:
         session.rollback()
         return "lost"
+    status = session.scalar(select(TrainingRun.status).where(TrainingRun.id == run_id).with_for_update())
+    if status == "cancelled":  # cancelled while it was being scored: nothing registered
+        session.commit()
+        return "cancelled"
     current = session.scalar(
         select(ModelVersion.id)
         .where(ModelVersion.kind == trained.kind, ModelVersion.active.is_(True))
@@ -392,7 +433,7 @@ def finish_training_run(
         return "stale"
     version = ModelVersion(training_run_id=run_id, **asdict(trained))
     session.add(version)
-    better = baseline_id is None or baseline_reward is None or trained.val_reward >= baseline_reward
+    better = baseline_id is None or better_version(trained.val_reward, baseline_reward, holdout, tolerance)
     if better:
         session.execute(update(ModelVersion).where(ModelVersion.kind == trained.kind).values(active=False))
     session.flush()
@@ -410,6 +451,9 @@ def finish_training_run(
             val_reward=trained.val_reward,
             baseline_model_version_id=baseline_id,
             baseline_val_reward=baseline_reward,
+            holdout_missions=None if holdout is None else holdout.missions,
+            holdout_objective=None if holdout is None else holdout.trained,
+            baseline_holdout_objective=None if holdout is None else holdout.baseline,
             activated=better,
         )
     )
@@ -675,24 +719,130 @@ def training_run_of_job(session: Session, job_id: int) -> TrainingRun:
     return run
 
 
-def start_training_run(session: Session, job_id: int, *, pin_router: bool = False) -> tuple[int, dict]:
+def start_training_run(
+    session: Session, job_id: int, *, pin_router: bool = False, holdout: int = 20, max_missions: int = 2000
+) -> tuple[int, dict | None]:
     """Mark the training run of job ``job_id`` running (step 0) and return its id and options; commits.
+    A cancelled run is left as it is, with options None.
 
-    With ``pin_router`` (a C-ACT run) the run's options get, at its first start, the active router
-    version (``router_version_id``, ``router_weights``; None when there is none or its file is
-    missing), so that a job taken up again resumes from the same router.
+    At the run's first start its options get what a job taken up again after a dead worker must
+    resume with unchanged:
+
+    * with ``pin_router`` (a C-ACT run) the active router version (``router_version_id``,
+      ``router_weights``; None when there is none or its file is missing);
+    * from ``"from": "active"`` the active version of the run's own model (``init_version_id``,
+      ``init_weights``; None: none, the run starts from scratch);
+    * for data ``missions`` or ``mix`` the stored missions (:func:`select_training_missions`):
+      ``holdout_ids``, the most recent ``holdout`` of them, and ``train_ids``, at most
+      ``max_missions`` others. Too few missions is a ``ValueError`` (the run fails with it).
     """
     run = training_run_of_job(session, job_id)
+    if run.status == "cancelled":
+        session.rollback()
+        return run.id, None
     options = dict(run.config)
-    if pin_router and "router_weights" not in options:
-        router = active_model(session, "router")
-        pinned = router if router is not None and Path(router.path).is_file() else None
-        options["router_version_id"] = pinned.id if pinned is not None else None
-        options["router_weights"] = pinned.path if pinned is not None else None
+    if "frozen" not in options:
+        if pin_router and "router_weights" not in options:
+            options["router_version_id"], options["router_weights"] = _usable(session, "router")
+        kind = "allocator" if run.model == "c-act" else "router"
+        start = options.get("start", "scratch")  # runs queued before "from" existed trained from scratch
+        options["init_version_id"], options["init_weights"] = (
+            _usable(session, kind) if start == "active" else (None, None)
+        )
+        if options.get("data", "synthetic") != "synthetic":
+            held, train = select_training_missions(session, options.get("missions") or {}, holdout, max_missions)
+            options["holdout_ids"], options["train_ids"] = held, train
+        options["frozen"] = True
         run.config = options
     run_id, run.status, run.progress = run.id, "running", {"step": 0, "steps": options["steps"]}
     session.commit()
     return run_id, options
+
+
+def _usable(session: Session, kind: str) -> tuple[int | None, str | None]:
+    """The id and weights path of the active version of ``kind`` whose file is here, else (None, None)."""
+    version = active_model(session, kind)
+    if version is None or not Path(version.path).is_file():
+        return None, None
+    return version.id, version.path
+
+
+def select_training_missions(
+    session: Session, chosen: dict, holdout: int, max_missions: int
+) -> tuple[list[str], list[str]]:
+    """The ids of the finished, planned missions that ``chosen`` (a :class:`app.schemas.MissionFilter` as
+    JSON: ``since``, ``until``, ``client``, ``min_targets``, ``max_targets``) selects, newest first, split
+    into the ``holdout`` most recent and at most ``max_missions`` others to train on.
+
+    A ``ValueError`` when fewer than ``holdout + 1`` missions match (nothing would be left to train on).
+    """
+    from datetime import datetime
+
+    query = select(Mission.id, Mission.request).join(PlanResult, PlanResult.mission_id == Mission.id)
+    query = query.where(Mission.status == "done")
+    if chosen.get("since"):
+        query = query.where(Mission.created_at >= datetime.fromisoformat(chosen["since"]).timestamp())
+    if chosen.get("until"):
+        query = query.where(Mission.created_at < datetime.fromisoformat(chosen["until"]).timestamp())
+    if chosen.get("client"):
+        query = query.where(Mission.owner == chosen["client"])
+    low, high = chosen.get("min_targets"), chosen.get("max_targets")
+    ids: list[str] = []
+    for mission_id, request in session.execute(query.order_by(Mission.created_at.desc(), Mission.id.desc())):
+        size = len(request.get("targets", []))
+        if (low is None or size >= low) and (high is None or size <= high):
+            ids.append(mission_id)
+            if len(ids) == holdout + max_missions:
+                break
+    if len(ids) <= holdout:
+        raise ValueError(
+            f"{len(ids)} stored missions match the filter; retraining on missions needs more than the "
+            f"{holdout} held out (HOLDOUT_MISSIONS)"
+        )
+    return ids[:holdout], ids[holdout:]
+
+
+def stored_plans(session: Session, mission_ids: list[str]) -> list[tuple[MissionCreate, dict[str, list[str]]]]:
+    """The request and the plan's routes (target ids per UAV id) of each mission of ``mission_ids``, in order."""
+    requests = select(Mission.id, Mission.request).where(Mission.id.in_(mission_ids))
+    rows: dict[str, dict] = {mission_id: request for mission_id, request in session.execute(requests)}
+    plans = select(PlanResult.mission_id, PlanResult.routes).where(PlanResult.mission_id.in_(mission_ids))
+    routes: dict[str, dict] = {mission_id: stored for mission_id, stored in session.execute(plans)}
+    return [(MissionCreate.model_validate(rows[i]), routes[i]) for i in mission_ids if i in rows and i in routes]
+
+
+def cancel_training_run(session: Session, run_id: int) -> Literal["cancelled", "finished", "missing"]:
+    """Cancel training run ``run_id``: a queued one never starts; a running one stops at its worker's next
+    step (its latest checkpoint kept); commits. ``finished`` when it had ended already (done, failed or
+    cancelled), ``missing`` when there is none."""
+    run = session.get(TrainingRun, run_id, with_for_update=True)
+    if run is None:
+        session.rollback()
+        return "missing"
+    if run.status not in ("queued", "running"):
+        session.rollback()
+        return "finished"
+    run.status, run.finished_at = "cancelled", time.time()
+    session.execute(update(Job).where(Job.training_run_id == run_id, Job.status == "queued").values(status="done"))
+    session.commit()
+    return "cancelled"
+
+
+def training_run_cancelled(session: Session, run_id: int) -> bool:
+    """Whether training run ``run_id`` was cancelled (a fresh read)."""
+    session.rollback()
+    return session.scalar(select(TrainingRun.status).where(TrainingRun.id == run_id)) == "cancelled"
+
+
+def end_cancelled_training_run(session: Session, claim: Claim, run_id: int, progress: dict) -> bool:
+    """End ``claim``'s job of the cancelled run ``run_id`` (done) and keep the progress it reached; commits.
+    False when the job is no longer ``claim``'s."""
+    if not _end_job(session, claim, "done"):
+        session.rollback()
+        return False
+    session.execute(update(TrainingRun).where(TrainingRun.id == run_id).values(progress=progress))
+    session.commit()
+    return True
 
 
 def set_training_progress(session: Session, run_id: int, progress: dict) -> None:

@@ -131,18 +131,7 @@ def plan_mission(
 
     # 1. WGS84 -> local metric frame -> unit planning frame (alpha per km -> per planning unit).
     frame = mission_frame(request)
-    instance = Instance(
-        depot=frame.to_planar(ground.depot)[0],
-        xy=frame.to_planar(ground.targets),
-        prize=ground.prize,
-        demand=ground.demand,
-        capacity=ground.capacity,
-        range=ground.range_m / frame.unit_m / (1 + RANGE_MARGIN),
-        start=frame.to_planar(ground.starts),
-        end=frame.to_planar(ground.ends),
-        alpha=request.alpha * (frame.unit_m / 1000.0),
-        beta=request.beta,
-    )
+    instance = _planar(request, ground, frame)
     # 1b. No-fly zones: every planner's instance.dist flies around them (Instance.dist_matrix).
     air = mission_airspace(request, frame)
     if air is not None:
@@ -192,6 +181,35 @@ def plan_mission(
         "queued_s": queued_s,
     }
     return _result(request, instance, flown, reasons, name, used, timings)
+
+
+def _planar(request: MissionCreate, ground: _Ground, frame) -> Instance:
+    """The mission in its unit planning frame (ranges less the geodesic margin, alpha per planning unit)."""
+    return Instance(
+        depot=frame.to_planar(ground.depot)[0],
+        xy=frame.to_planar(ground.targets),
+        prize=ground.prize,
+        demand=ground.demand,
+        capacity=ground.capacity,
+        range=ground.range_m / frame.unit_m / (1 + RANGE_MARGIN),
+        start=frame.to_planar(ground.starts),
+        end=frame.to_planar(ground.ends),
+        alpha=request.alpha * (frame.unit_m / 1000.0),
+        beta=request.beta,
+    )
+
+
+def mission_instance(request: MissionCreate) -> Instance:
+    """The instance :func:`plan_mission` plans ``request`` on (no-fly zones aside): the planning frame
+    the learned models meet in service, for retraining and scoring them on stored missions."""
+    return _planar(request, _Ground.of(request), mission_frame(request))
+
+
+def stored_routes(request: MissionCreate, routes: dict[str, list[str]]) -> list[list[int]]:
+    """A stored plan's routes (target ids per UAV id, the ``plans.routes`` column) as target indices
+    per UAV of ``request``'s fleet (a UAV missing from ``routes`` flies none)."""
+    index = {t.id: i for i, t in enumerate(request.targets)}
+    return [[index[t] for t in routes.get(u.id, [])] for u in request.fleet]
 
 
 @dataclass(frozen=True)

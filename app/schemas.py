@@ -32,6 +32,7 @@ __all__ = [
     "LonLat",
     "Message",
     "MissionCreate",
+    "MissionFilter",
     "MissionProgress",
     "MissionPublic",
     "MissionResult",
@@ -43,6 +44,7 @@ __all__ = [
     "Readiness",
     "ReplanCreate",
     "RetrainCreate",
+    "RunStatus",
     "Target",
     "Timestamp",
     "TrainingRunPublic",
@@ -77,6 +79,8 @@ MAX_ZONE_VERTICES = 20_000
 #: The largest clearance kept from a no-fly zone, metres.
 MAX_MARGIN_M = 5000.0
 Status = Literal["queued", "running", "done", "failed"]
+#: A training run can also be cancelled (DELETE /admin/training-runs/{id}).
+RunStatus = Literal["queued", "running", "done", "failed", "cancelled"]
 
 
 def epoch_time(seconds: float) -> datetime:
@@ -434,13 +438,33 @@ class ModelVersionsPublic(BaseModel):
     count: int
 
 
+class MissionFilter(BaseModel):
+    """Which stored missions a retraining on ``missions`` uses: finished ones with a plan, all of them by
+    default; the most recent ``HOLDOUT_MISSIONS`` of the selection are held out for scoring."""
+
+    model_config = _STRICT
+    since: datetime | None = Field(default=None, strict=False, description="Created at or after (RFC 3339).")
+    until: datetime | None = Field(default=None, strict=False, description="Created before (RFC 3339).")
+    client: str | None = Field(default=None, min_length=1, max_length=64, description="Sent with this client's key.")
+    min_targets: int | None = Field(default=None, ge=0, description="At least this many targets.")
+    max_targets: int | None = Field(default=None, ge=0, description="At most this many targets.")
+
+
 class RetrainCreate(BaseModel):
-    """The body of POST /admin/retrain: the router (POMO) or the allocator (C-ACT, Phases II and III)."""
+    """The body of POST /admin/retrain: the router (POMO) or the allocator (C-ACT, Phases II and III),
+    fine-tuned from the active version (or trained from scratch) on synthetic data, stored missions or both."""
 
     model_config = ConfigDict(
         extra="forbid",
         strict=True,
-        json_schema_extra={"examples": [{"model": "router", "steps": 20}, {"model": "c-act", "steps": 20}]},
+        populate_by_name=True,
+        json_schema_extra={
+            "examples": [
+                {"model": "router", "steps": 300, "data": "missions"},
+                {"model": "router", "steps": 300, "data": "mix", "mission_share": 0.5, "from": "active"},
+                {"model": "c-act", "steps": 20, "from": "scratch"},
+            ]
+        },
     )
     model: Literal["router", "c-act"] = Field(
         default="router", description="router: TRAIN_CONFIG; c-act: the allocator, CACT_CONFIG, from the active router."
@@ -449,24 +473,57 @@ class RetrainCreate(BaseModel):
         default=20,
         gt=0,
         le=1_000_000,
-        description="Training steps (at most the configured limit); c-act: Phases II + III, split in the config's "
-        "ratio.",
+        description="Training steps (at most MAX_TRAIN_STEPS); c-act: Phases II + III, split in the config's ratio.",
     )
     batch_size: int = Field(default=8, gt=0, le=256, description="Sub-problems (router) or missions (c-act) per step.")
+    start: Literal["active", "scratch"] = Field(
+        default="active",
+        alias="from",
+        description="active: fine-tune the active version of the model (scratch when there is none); "
+        "scratch: fresh weights.",
+    )
+    data: Literal["synthetic", "missions", "mix"] = Field(
+        default="synthetic",
+        description="synthetic: the config's generated distribution; missions: sub-problems (router) or missions "
+        "(c-act) built from the stored missions' plans; mix: mission_share of each step from the missions.",
+    )
+    mission_share: float = Field(
+        default=0.5, ge=0.0, le=1.0, strict=False, description="With data 'mix': the share drawn from missions."
+    )
+    missions: MissionFilter = Field(
+        default_factory=MissionFilter, description="Which stored missions (data 'missions' or 'mix')."
+    )
+
+    def share(self) -> float:
+        """The share of each step drawn from the stored missions."""
+        return {"synthetic": 0.0, "missions": 1.0, "mix": self.mission_share}[self.data]
 
 
 class TrainingRunPublic(BaseModel):
     id: int
     model: str
-    status: Status
-    progress: dict[str, float] = Field(description="step, steps; once done also the trainer's best_val.")
+    status: RunStatus
+    progress: dict[str, float] = Field(
+        description="step, steps, elapsed_s and eta_s (seconds of this attempt, from its step rate); once done "
+        "also the trainer's best_val."
+    )
     error: str | None
     model_version_id: int | None = Field(description="The version the run registered (once done).")
     val_set: str | None = Field(description="The fixed validation set both scores below were measured on.")
     val_reward: float | None = Field(description="The new version's reward on val_set (the validation routine).")
     baseline_model_version_id: int | None = Field(description="The version that was active when the run ended.")
     baseline_val_reward: float | None = Field(description="Its reward on the same val_set (null: none to beat).")
-    activated: bool | None = Field(description="Whether the new version became active (val_reward >= baseline).")
+    holdout_missions: int | None = Field(
+        default=None, description="Held-out stored missions (data 'missions' or 'mix'; null: none)."
+    )
+    holdout_objective: float | None = Field(
+        default=None, description="The new version's mean objective on them, planned as the service plans with it."
+    )
+    baseline_holdout_objective: float | None = Field(default=None, description="The active version's, the same way.")
+    activated: bool | None = Field(
+        description="Whether the new version became active: val_reward >= baseline (synthetic data), or held-out "
+        "objective >= baseline and val_reward at most ACTIVATION_TOLERANCE behind (stored missions)."
+    )
     created_at: Timestamp
     finished_at: Timestamp | None
 

@@ -127,6 +127,9 @@ class TrainingRun(Base):
     val_reward: Mapped[float | None] = mapped_column(Float)
     baseline_model_version_id: Mapped[int | None] = mapped_column(Integer)
     baseline_val_reward: Mapped[float | None] = mapped_column(Float)
+    holdout_missions: Mapped[int | None] = mapped_column(Integer)  # held-out stored missions scored
+    holdout_objective: Mapped[float | None] = mapped_column(Float)  # the new version's mean J on them
+    baseline_holdout_objective: Mapped[float | None] = mapped_column(Float)  # the active version's
     activated: Mapped[bool | None] = mapped_column(Boolean)
     created_at: Mapped[float] = mapped_column(Float, default=time.time)
     finished_at: Mapped[float | None] = mapped_column(Float)

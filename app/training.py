@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import threading
+import time
 from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
@@ -31,6 +32,8 @@ _ROOT = Path(__file__).resolve().parents[1]
 _REGISTER_ATTEMPTS = 5
 #: Seconds between copies of the step count from log.csv into the training run.
 PROGRESS_EVERY_S = 1.0
+#: Stored missions read from the database at a time while a run builds its sub-problems.
+_MISSIONS_PER_READ = 200
 
 #: How a run's weights are scored now: the validation set's key and a scorer of a weights file.
 Scoring = Callable[[object], tuple[str, Callable[[Path], float]]]
@@ -107,6 +110,14 @@ def cact_run_config(base, *, steps: int, batch_size: int, router_weights: str | 
 
 
 @dataclasses.dataclass(frozen=True)
+class _Holdout:
+    """A run's held-out stored missions: how many, and the mean objective of a version's weights file on them."""
+
+    missions: int
+    score: Callable[[Path], float]
+
+
+@dataclasses.dataclass(frozen=True)
 class _Trained:
     """A finished run's weights file, to register as a version of ``kind``."""
 
@@ -114,62 +125,151 @@ class _Trained:
     weights: Path
     progress: dict
     scoring: Scoring
+    holdout: _Holdout | None = None
 
 
 def run_training(worker, claim) -> None:
     """Run the training run of ``claim``'s job to the end (called by :class:`app.worker.Worker`)."""
-    # 1. The run's options; it is running from now on (a C-ACT run pins the active router first).
+    # 1. The run's options, frozen at its first start (start weights, held-out and training missions);
+    #    it is running from now on. A run cancelled before it (re)started ends here.
+    settings = worker.settings
     with worker.sessions() as session:
         allocator = crud.training_run_of_job(session, claim.job_id).model == "c-act"
-        run_id, options = crud.start_training_run(session, claim.job_id, pin_router=allocator)
+        run_id, options = crud.start_training_run(
+            session,
+            claim.job_id,
+            pin_router=allocator,
+            holdout=settings.holdout_missions,
+            max_missions=settings.max_train_missions,
+        )
+    if options is None:
+        with worker.sessions() as session:
+            crud.end_cancelled_training_run(session, claim, run_id, {})
+        return
     # 2. Train and export; a job taken up again after a dead worker resumes from the run's latest checkpoint.
-    out_dir = worker.settings.weights_dir / "runs" / f"run-{run_id}"
-    trained = (_train_allocator if allocator else _train_router)(worker, run_id, options, out_dir)
-    # 3. Score and register (activate if at least as good as the active version).
+    out_dir = settings.weights_dir / "runs" / f"run-{run_id}"
+    watch = _Watch(worker, run_id, out_dir, options["steps"])
+    try:
+        trained = (_train_allocator if allocator else _train_router)(worker, run_id, options, out_dir, watch)
+    except _stopped() as stopped:
+        step = getattr(stopped, "step", 0)
+        with worker.sessions() as session:
+            crud.end_cancelled_training_run(session, claim, run_id, watch.progress(step))
+        log.info("training run %s cancelled at step %s", run_id, step)
+        return
+    # 3. Score and register (activate by the rule of crud.better_version).
     _register(worker, claim, run_id, trained)
 
 
-def _train_router(worker, run_id: int, options: dict, out_dir: Path) -> _Trained:
-    """POMO from the service's router config; the best checkpoint becomes ``router-run<id>.pt``,
-    scored on the config's validation sub-problems."""
+def _share(options: dict) -> float:
+    """The share of each step drawn from the stored missions (0: synthetic data only)."""
+    data = options.get("data", "synthetic")
+    return {"synthetic": 0.0, "missions": 1.0}.get(data, float(options.get("mission_share", 0.5)))
+
+
+def _train_router(worker, run_id: int, options: dict, out_dir: Path, watch: _Watch) -> _Trained:
+    """POMO from the service's router config, fine-tuning the active router (``from``: active) on the
+    run's data; the best checkpoint (the latest when it learned on stored missions, whose best the
+    synthetic validation cannot pick) becomes ``router-run<id>.pt``, scored on the config's
+    validation sub-problems and, with stored missions, on the held-out ones with ``kmeans+trans``."""
     from models.neural.config import load_config
     from models.neural.train import export_weights, train_router
 
     settings = worker.settings
+    share = _share(options)
+    pool = _router_pool(worker, options, out_dir) if share > 0 else ""
     config = dataclasses.replace(
         load_config(settings.train_config),
         steps=options["steps"],
         batch_size=options["batch_size"],
         device=settings.device,
+        init_weights=options.get("init_weights") or "",
+        pool=str(pool),
+        pool_share=share,
     )
-    result = _train_watched(worker, run_id, out_dir, options["steps"],
-                            lambda: train_router(config, out_dir, resume=True, progress=False))  # fmt: skip
+    result = _train_watched(watch, lambda stop: train_router(config, out_dir, resume=True, progress=False, stop=stop))
     weights = settings.weights_dir / f"router-run{run_id}.pt"
-    export_weights(out_dir, weights)
+    export_weights(out_dir, weights, "latest" if share > 0 else "best")
 
     def scoring(worker) -> tuple[str, Callable[[Path], float]]:
         return crud.validation_set_key(config.to_dict()), lambda file: score_weights(file, config)
 
-    return _Trained("router", weights, _progress(result, options), scoring)
+    holdout = _holdout(worker, options, "kmeans+trans", lambda file: {"router_weights": file})
+    return _Trained("router", weights, _progress(result, options, watch), scoring, holdout)
 
 
-def _train_allocator(worker, run_id: int, options: dict, out_dir: Path) -> _Trained:
-    """C-ACT (Phases 0, II and III) from the run's pinned router; the best checkpoint's allocator becomes
-    ``allocator-run<id>.pt`` (its Phase III router kept beside it), scored with the router missions
-    plan with: the active router version's, the run's own where none is active."""
+def _router_pool(worker, options: dict, out_dir: Path) -> Path:
+    """The run's sub-problems from its training missions (``out_dir/pool.npz``, built once: a resumed run
+    reads the same file). Mission i's sub-problems are drawn from ``[SEED, i]``."""
+    import numpy as np
+
+    from models.neural.mission_pool import PoolConfig, mission_subproblems, save_pool
+
+    from .planning import mission_instance, stored_routes
+
+    path = out_dir / "pool.npz"
+    if path.is_file():
+        return path
+    subs: list = []
+    ids = options["train_ids"]
+    for first in range(0, len(ids), _MISSIONS_PER_READ):
+        with worker.sessions() as session:
+            stored = crud.stored_plans(session, ids[first : first + _MISSIONS_PER_READ])
+        for index, (request, routes) in enumerate(stored, start=first):
+            rng = np.random.default_rng([worker.settings.seed, index])
+            subs += mission_subproblems(mission_instance(request), stored_routes(request, routes), PoolConfig(), rng)
+    if not subs:
+        raise ValueError("the run's stored missions give no sub-problem (no UAV flies a route in their plans)")
+    log.info("training run pool: %d sub-problems from %d missions", len(subs), len(ids))
+    return save_pool(path, subs)
+
+
+def _holdout(worker, options: dict, planner: str, files: Callable[[Path], dict]) -> _Holdout | None:
+    """The run's held-out missions as a scorer of a version's file: the mean objective of ``planner`` built with
+    ``files(file)``, ``HOLDOUT_BUDGET_S`` per mission, seed ``SEED``; None on synthetic data."""
+    if not options.get("holdout_ids"):
+        return None
+    from models.planners import build_planner
+    from models.problem import evaluate
+
+    from .planning import mission_instance
+
+    with worker.sessions() as session:
+        instances = [mission_instance(request) for request, _ in crud.stored_plans(session, options["holdout_ids"])]
+    settings = worker.settings
+
+    def score(file: Path) -> float:
+        built = build_planner(planner, device=settings.device, **files(file))
+        total = 0.0
+        for instance in instances:
+            total += evaluate(instance, built.solve(instance, settings.holdout_budget_s, settings.seed)).objective
+        return total / len(instances)
+
+    return _Holdout(len(instances), score)
+
+
+def _train_allocator(worker, run_id: int, options: dict, out_dir: Path, watch: _Watch) -> _Trained:
+    """C-ACT (Phases 0, II and III) from the run's pinned router, fine-tuning the active allocator (``from``:
+    active); the best checkpoint's allocator becomes ``allocator-run<id>.pt`` (its Phase III router kept
+    beside it), scored with the router missions plan with: the active router version's, the run's own
+    where none is active; with stored missions also on the held-out ones with ``greedy+trans``."""
     from models.neural.cact import export_cact, train_cact
     from models.neural.cact_config import load_cact_config
 
     settings = worker.settings
-    config = cact_run_config(
-        load_cact_config(settings.cact_config),
-        steps=options["steps"],
-        batch_size=options["batch_size"],
-        router_weights=options["router_weights"],
-        device=settings.device,
+    if _share(options) > 0:
+        raise ValueError("retraining the allocator on stored missions is not supported yet; use data 'synthetic'")
+    config = dataclasses.replace(
+        cact_run_config(
+            load_cact_config(settings.cact_config),
+            steps=options["steps"],
+            batch_size=options["batch_size"],
+            router_weights=options["router_weights"],
+            device=settings.device,
+        ),
+        init_allocator=options.get("init_weights") or "",
     )
-    result = _train_watched(worker, run_id, out_dir, options["steps"],
-                            lambda: train_cact(config, out_dir, resume=True, progress=False))  # fmt: skip
+    result = _train_watched(watch, lambda stop: train_cact(config, out_dir, resume=True, progress=False, stop=stop))
     weights = settings.weights_dir / f"allocator-run{run_id}.pt"
     own_router = settings.weights_dir / f"allocator-run{run_id}.router.pt"
     export_cact(out_dir, weights, own_router)
@@ -181,34 +281,40 @@ def _train_allocator(worker, run_id: int, options: dict, out_dir: Path) -> _Trai
         key = crud.allocator_validation_set_key(config.to_dict(), crud.file_sha256(router))
         return key, lambda file: score_allocator(file, router, config)
 
-    return _Trained("allocator", weights, _progress(result, options), scoring)
+    return _Trained("allocator", weights, _progress(result, options, watch), scoring)
 
 
-def _progress(result, options: dict) -> dict:
-    return {"step": result.step, "steps": options["steps"], "best_val": result.best_val}
+def _progress(result, options: dict, watch: _Watch) -> dict:
+    return watch.progress(result.step) | {"best_val": result.best_val}
 
 
 def _register(worker, claim, run_id: int, trained: _Trained) -> None:
-    """Score the run's weights and the active version's on the same validation set, then register (and
-    maybe activate) in one transaction; should another run have switched the active version (or the
-    router an allocator is scored with) meanwhile, score again against the new one."""
+    """Score the run's weights and the active version's on the same validation set (and held-out missions),
+    then register (and maybe activate) in one transaction; should another run have switched the active
+    version (or the router an allocator is scored with) meanwhile, score again against the new one."""
     scores: dict[str, float] = {}
     name, digest = trained.weights.stem, crud.file_sha256(trained.weights)
+    held = trained.holdout
+    held_score = held.score(trained.weights) if held is not None else None
     for _ in range(_REGISTER_ATTEMPTS):
         val_set, score = trained.scoring(worker)
         if val_set not in scores:
             scores[val_set] = score(trained.weights)
         baseline_id, baseline_path = _active(worker, trained.kind)
         baseline_reward = _score_or_none(score, baseline_path) if baseline_path else None
+        holdout = None
+        if held is not None and held_score is not None:
+            baseline_held = _score_or_none(held.score, baseline_path) if baseline_path else None
+            holdout = crud.HoldoutScores(held.missions, held_score, baseline_held)
         version = crud.TrainedVersion(name=name, path=str(trained.weights), sha256=digest, val_set=val_set,
                                       val_reward=scores[val_set], kind=trained.kind)  # fmt: skip
-        if _finish(worker, claim, run_id, version, baseline_id, baseline_reward, trained.progress) != "stale":
+        if _finish(worker, claim, run_id, version, baseline_id, baseline_reward, trained.progress, holdout) != "stale":
             return
     raise RuntimeError(f"the active {trained.kind} version kept changing; the run's version was not registered")
 
 
-def _finish(worker, claim, run_id, trained, baseline_id, baseline_reward, progress) -> str:
-    """Register the run's version (active if it scores at least ``baseline_reward``) in one transaction."""
+def _finish(worker, claim, run_id, trained, baseline_id, baseline_reward, progress, holdout) -> str:
+    """Register the run's version (active by :func:`app.crud.better_version`) in one transaction."""
     with worker.sessions() as session:
         outcome = crud.finish_training_run(
             session,
@@ -219,20 +325,75 @@ def _finish(worker, claim, run_id, trained, baseline_id, baseline_reward, progre
             baseline_id=baseline_id,
             baseline_reward=baseline_reward,
             progress=progress,
+            holdout=holdout,
+            tolerance=worker.settings.activation_tolerance,
         )
-    log.info("training run %s: %s (%.4f vs %s)", run_id, outcome, trained.val_reward, baseline_reward)
+    held = "" if holdout is None else f"; held-out {holdout.trained:.4f} vs {holdout.baseline}"
+    log.info("training run %s: %s (%.4f vs %s%s)", run_id, outcome, trained.val_reward, baseline_reward, held)
     return outcome
 
 
-def _train_watched(worker, run_id: int, out_dir: Path, steps: int, train):
-    """``train()``, copying its progress from ``out_dir/log.csv`` into the training run meanwhile."""
-    stop = threading.Event()
-    watcher = threading.Thread(target=_watch_progress, args=(worker, run_id, out_dir, steps, stop), daemon=True)
+def _stopped() -> type[Exception]:
+    from models.neural.training.loop import Stopped
+
+    return Stopped
+
+
+class _Watch:
+    """A run's watcher: copies the step count from ``out_dir/log.csv`` into the training run every
+    PROGRESS_EVERY_S (with the elapsed seconds and an ETA from this attempt's step rate) and notices
+    a cancellation (``cancelled``, asked by the trainer after every step)."""
+
+    def __init__(self, worker, run_id: int, out_dir: Path, steps: int) -> None:
+        self.worker, self.run_id, self.out_dir, self.steps = worker, run_id, out_dir, steps
+        self.started = time.monotonic()
+        self.first: tuple[float, float] | None = None  # (time, step) of the first step seen
+        self.cancelled = threading.Event()
+
+    def progress(self, step: float) -> dict:
+        """``step``, ``steps``, ``elapsed_s`` and (once the rate is known) ``eta_s``."""
+        now = time.monotonic()
+        out = {"step": step, "steps": self.steps, "elapsed_s": round(now - self.started, 1)}
+        if self.first is None:
+            self.first = (now, step)
+        elif step > self.first[1]:
+            rate = (step - self.first[1]) / (now - self.first[0])
+            out["eta_s"] = round(max(self.steps - step, 0) / rate, 1)
+        return out
+
+    def run(self, stop: threading.Event) -> None:
+        while not stop.wait(PROGRESS_EVERY_S):
+            try:
+                with self.worker.sessions() as session:
+                    if crud.training_run_cancelled(session, self.run_id):
+                        self.cancelled.set()
+                        return
+            except OperationalError:
+                log.warning("training run %s: cannot read its status; retrying", self.run_id)
+                continue
+            try:
+                lines = (self.out_dir / "log.csv").read_text().strip().splitlines()[1:]
+                step = float(lines[-1].split(",")[0]) if lines else None
+            except (OSError, ValueError):  # not written yet, or a line half written
+                continue
+            if step is None:
+                continue
+            try:
+                with self.worker.sessions() as session:
+                    crud.set_training_progress(session, self.run_id, self.progress(step))
+            except OperationalError:
+                log.warning("progress of training run %s not written; retrying", self.run_id)
+
+
+def _train_watched(watch: _Watch, train):
+    """``train(stop)`` with ``watch`` running beside it; ``stop()`` is True once the run is cancelled."""
+    done = threading.Event()
+    watcher = threading.Thread(target=watch.run, args=(done,), daemon=True)
     watcher.start()
     try:
-        return train()
+        return train(watch.cancelled.is_set)
     finally:
-        stop.set()
+        done.set()
         watcher.join()
 
 
@@ -249,20 +410,3 @@ def _score_or_none(score: Callable[[Path], float], weights: Path) -> float | Non
     except (OSError, ValueError, RuntimeError, KeyError) as exc:
         log.warning("cannot score the active weights %s (%s); the new version replaces them", weights, exc)
         return None
-
-
-def _watch_progress(worker, run_id: int, out_dir: Path, steps: int, stop: threading.Event) -> None:
-    """Copy the step count from the run's log.csv into the training run, every PROGRESS_EVERY_S."""
-    while not stop.wait(PROGRESS_EVERY_S):
-        try:
-            lines = (out_dir / "log.csv").read_text().strip().splitlines()[1:]
-            step = float(lines[-1].split(",")[0]) if lines else None
-        except (OSError, ValueError):  # not written yet, or a line half written
-            continue
-        if step is None:
-            continue
-        try:
-            with worker.sessions() as session:
-                crud.set_training_progress(session, run_id, {"step": step, "steps": steps})
-        except OperationalError:
-            log.warning("progress of training run %s not written; retrying", run_id)

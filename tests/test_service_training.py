@@ -190,7 +190,8 @@ def test_retrain_registers_a_version_and_activates_it_only_if_it_validates_as_we
         assert (mission["model_version_id"], mission["summary"]["model_version"]) == (version["id"], version["name"])
 
         honest.add(f"router-run{first['id']}.pt")
-        second_id = client.post("/admin/retrain", json={"steps": 2, "batch_size": 2}, headers=AUTH).json()["id"]
+        again = {"steps": 2, "batch_size": 2, "from": "scratch"}  # the same training as the first
+        second_id = client.post("/admin/retrain", json=again, headers=AUTH).json()["id"]
         second = wait_run(client, second_id)
         assert (second["activated"], second["baseline_model_version_id"]) == (False, version["id"])
         assert second["val_set"] == first["val_set"]

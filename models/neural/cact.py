@@ -40,6 +40,7 @@ copies. This module is C-ACT's :class:`CactTask`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -290,7 +291,12 @@ class CactTask(TaskBase):
 
 
 def train_cact(
-    config: CactTrainConfig, out_dir: str | Path, resume: bool = True, progress: bool = True, command: str = ""
+    config: CactTrainConfig,
+    out_dir: str | Path,
+    resume: bool = True,
+    progress: bool = True,
+    command: str = "",
+    stop: Callable[[], bool] | None = None,
 ) -> CactResult:
     """Run (or resume) C-ACT Phases 0, II and III (:class:`CactTask`) in the run folder ``out_dir``.
 
@@ -298,7 +304,7 @@ def train_cact(
     those of :func:`.training.loop.run`. Returns the stopped run with both trained networks.
     """
     task = CactTask(config)
-    result = run(task, out_dir, resume, progress, command)
+    result = run(task, out_dir, resume, progress, command, stop)
     return CactResult(result.step, result.best_val, result.wall_s, result.out_dir, task.allocator, task.router)
 
 

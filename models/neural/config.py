@@ -282,6 +282,10 @@ class RouterTrainConfig(TrainConfig):
     teacher_data, teacher_size
         The supervised phase's teacher data set (a folder of ``uavplan teacher``)
         and how many of its rows to use (0: all); unused by POMO.
+    pool, pool_share
+        A pool of sub-problems (an ``.npz`` of :mod:`models.neural.mission_pool`, built from
+        an operator's missions) and the share of each POMO step's sub-problems drawn from it
+        (each row uniformly); the rest come from ``data``. Validation stays on ``data``.
 
     The optimiser, schedule, seed and device fields are :class:`TrainConfig`'s
     (here validation scores 256 sub-problems by greedy decoding every 100 steps).
@@ -301,6 +305,8 @@ class RouterTrainConfig(TrainConfig):
     phase: RouterPhase = RouterPhase.POMO
     teacher_size: int = 0
     teacher_data: str = ""
+    pool: str = ""
+    pool_share: float = 0.0
     val_size: int = 256
     val_every: int = 100
     checkpoint_every: int = 25
@@ -318,6 +324,10 @@ class RouterTrainConfig(TrainConfig):
             raise ValueError("phase 'supervised' needs teacher_data (a folder of `uavplan teacher`).")
         if self.teacher_size < 0:
             raise ValueError("teacher_size must be >= 0.")
+        if not 0.0 <= self.pool_share <= 1.0:
+            raise ValueError("pool_share must lie in [0, 1].")
+        if self.pool_share > 0 and not self.pool:
+            raise ValueError("pool_share > 0 needs a pool (an .npz of models.neural.mission_pool).")
 
 
 def build_nested(cls, raw: dict, parts: dict):

@@ -53,7 +53,7 @@ import json
 import multiprocessing
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
@@ -73,6 +73,7 @@ __all__ = [
     "generate_teacher_set",
     "load_teacher_set",
     "solve_teacher",
+    "subproblem_arrays",
 ]
 
 #: The manifest beside the shards.
@@ -131,8 +132,8 @@ def _solve_index(job: tuple[SubproblemConfig, TeacherBudget, int, int]) -> tuple
     return sub, solve_teacher(sub, budget, index)
 
 
-def _shard_arrays(rows: list[tuple[Subproblem, tuple[int, ...]]], indices: range, width: int) -> dict:
-    """The shard's arrays (see the module docstring) from its solved sub-problems."""
+def subproblem_arrays(rows: Sequence[tuple[Subproblem, Sequence[int]]], indices: range, width: int) -> dict:
+    """The shard arrays (see the module docstring) of one-UAV sub-problems and their tours."""
     s = len(rows)
     out: dict[str, np.ndarray] = {
         "index": np.asarray(indices, dtype=np.int64),
@@ -157,7 +158,7 @@ def _shard_arrays(rows: list[tuple[Subproblem, tuple[int, ...]]], indices: range
         out["start"][row], out["end"][row] = inst.start[0], inst.end[0]
         out["tour"][row, : len(tour)] = tour
         out["tour_size"][row] = len(tour)
-        out["objective"][row] = evaluate(inst, Plan((tour,))).objective
+        out["objective"][row] = evaluate(inst, Plan((tuple(tour),))).objective
     return out
 
 
@@ -293,7 +294,7 @@ def generate_teacher_set(
             for row in results:
                 rows.append(row)
                 bar.update()
-            digest = _write_shard(out / _shard_name(shard), _shard_arrays(rows, indices, width))
+            digest = _write_shard(out / _shard_name(shard), subproblem_arrays(rows, indices, width))
             solve_s = time.perf_counter() - tic
             wall_s += solve_s
             shards[_shard_name(shard)] = {"count": len(rows), "sha256": digest, "solve_s": round(solve_s, 1)}

@@ -22,6 +22,7 @@ Phase III shares.
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import cast
@@ -152,6 +153,11 @@ class RouterTask(TaskBase):
             from .supervised import TeacherTours
 
             self.teacher = TeacherTours.read(config.teacher_data, config.teacher_size)
+        self.pool: list = []
+        if config.pool_share > 0:  # the operator's sub-problems, read once
+            from .mission_pool import load_pool
+
+            self.pool = load_pool(config.pool)
 
     def load_state(self, model: dict, optimizer: dict) -> None:
         """Restore the policy and the optimiser."""
@@ -173,7 +179,8 @@ class RouterTask(TaskBase):
         self.val_batch = build_batch([normalise(s) for s in subs]).to(device)
 
     def step(self, step: int, rank: int, world: int) -> float:
-        """Eq. (34) on ``batch_size`` sub-problems drawn from ``[seed, step, rank]``; the mean objective.
+        """Eq. (34) on ``batch_size`` sub-problems drawn from ``[seed, step, rank]`` (a ``pool_share`` of
+        them from the pool); the mean objective.
 
         With ``chunks > 1`` the sub-problems are rolled out in size-sorted chunks
         (less padding) whose gradients are summed: the same step.
@@ -187,7 +194,9 @@ class RouterTask(TaskBase):
             views = config.num_augmentations
             return -supervised_step(self.model, self.optimizer, self.teacher, row_parts, views, config.max_grad_norm)
         rng = np.random.default_rng([config.seed, step, rank])
-        subs = draw_subproblems(config.data, config.batch_size, rng)
+        from_pool = int(rng.binomial(config.batch_size, config.pool_share)) if self.pool else 0
+        subs = [self.pool[i] for i in rng.integers(len(self.pool), size=from_pool)] if from_pool else []
+        subs += draw_subproblems(config.data, config.batch_size - from_pool, rng)
         generator = torch.Generator(self.device).manual_seed(int(rng.integers(2**62)))
         parts = size_chunks(subs, config.chunks)
         return pomo_step(self.model, self.optimizer, parts, config.num_augmentations, config.max_grad_norm,
@@ -207,7 +216,12 @@ class RouterTask(TaskBase):
 
 
 def train_router(
-    config: RouterTrainConfig, out_dir: str | Path, resume: bool = True, progress: bool = True, command: str = ""
+    config: RouterTrainConfig,
+    out_dir: str | Path,
+    resume: bool = True,
+    progress: bool = True,
+    command: str = "",
+    stop: Callable[[], bool] | None = None,
 ) -> TrainResult:
     """Train (or resume training) the routing policy (:class:`RouterTask`) in the run folder ``out_dir``.
 
@@ -216,7 +230,7 @@ def train_router(
     the trained policy.
     """
     task = RouterTask(config)
-    result = run(task, out_dir, resume, progress, command)
+    result = run(task, out_dir, resume, progress, command, stop)
     return TrainResult(result.step, result.best_val, result.wall_s, result.out_dir, task.policy)
 
 

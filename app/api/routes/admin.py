@@ -1,7 +1,8 @@
 """The admin API (bearer token: ADMIN_TOKEN): retraining runs and client keys.
 
-POST /admin/retrain, GET /admin/training-runs/{id}; POST /admin/api-keys (a new client key, shown
-once), GET /admin/api-keys, DELETE /admin/api-keys/{name} (revoke).
+POST /admin/retrain, GET /admin/training-runs/{id}, DELETE /admin/training-runs/{id} (cancel);
+POST /admin/api-keys (a new client key, shown once), GET /admin/api-keys, DELETE /admin/api-keys/{name}
+(revoke).
 """
 
 from __future__ import annotations
@@ -46,8 +47,10 @@ ClientName = Annotated[str, Path(min_length=1, max_length=64, description="The c
     responses=BODY_ERRORS,
 )
 def retrain(body: RetrainCreate, session: SessionDep, settings: SettingsDep, response: Response) -> TrainingRunPublic:
-    """Queue a training run of the router or (``model: "c-act"``) of the allocator; a worker trains,
-    validates and registers a new model version, active only if it validates at least as well."""
+    """Queue a training run of the router or (``model: "c-act"``) of the allocator, fine-tuning the active
+    version (``from``: active, the default) or from scratch, on synthetic data, the stored missions or a mix;
+    a worker trains, scores and registers a new model version, active only if it scores at least as well
+    (on the held-out stored missions too, see docs/service.md)."""
     if body.steps > settings.max_train_steps:
         raise RequestValidationError(
             [
@@ -59,7 +62,18 @@ def retrain(body: RetrainCreate, session: SessionDep, settings: SettingsDep, res
                 }
             ]
         )
-    run = crud.create_training_run(session, body.model, body.model_dump())
+    if body.data != "synthetic" and body.model == "c-act":
+        raise RequestValidationError(
+            [
+                {
+                    "type": "value_error",
+                    "loc": ("body", "data"),
+                    "msg": "the allocator (c-act) retrains on synthetic data only for now",
+                    "input": body.data,
+                }
+            ]
+        )
+    run = crud.create_training_run(session, body.model, body.model_dump(mode="json"))
     response.headers["Location"] = f"/admin/training-runs/{run.id}"
     return TrainingRunPublic.model_validate(run, from_attributes=True)
 
@@ -74,6 +88,26 @@ def read_training_run(run_id: RunId, session: SessionDep) -> TrainingRunPublic:
     run = crud.get_training_run(session, run_id)
     if run is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "Training run not found")
+    return TrainingRunPublic.model_validate(run, from_attributes=True)
+
+
+@router.delete(
+    "/training-runs/{run_id}",
+    response_model=TrainingRunPublic,
+    responses={
+        404: {"model": Message, "description": "Not found"},
+        409: {"model": Message, "description": "The run has ended already"},
+    },
+)
+def cancel_training_run(run_id: RunId, session: SessionDep) -> TrainingRunPublic:
+    """Cancel a queued or running training run: it registers no version; a running one stops after its
+    current step (its worker notices within a second or two)."""
+    outcome = crud.cancel_training_run(session, run_id)
+    if outcome == "missing":
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "Training run not found")
+    if outcome == "finished":
+        raise HTTPException(status.HTTP_409_CONFLICT, "Training run has ended already")
+    run = crud.get_training_run(session, run_id)
     return TrainingRunPublic.model_validate(run, from_attributes=True)
 
 

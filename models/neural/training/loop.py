@@ -26,6 +26,7 @@ import math
 import os
 import platform
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar, Protocol
@@ -44,6 +45,7 @@ from .rundir import BEST, CONFIG, LATEST, append_log, record_start, start_log
 
 __all__ = [
     "RunResult",
+    "Stopped",
     "Task",
     "TaskBase",
     "broadcast_flag",
@@ -195,7 +197,22 @@ def check_resumable(saved: dict, config: TrainConfig) -> None:
         raise ValueError(f"cannot resume: {', '.join(changed)} differ(s) from the checkpoint's config.")
 
 
-def run(task: Task, out_dir: str | Path, resume: bool = True, progress: bool = True, command: str = "") -> RunResult:
+class Stopped(Exception):
+    """A run stopped on request (``run(..., stop=...)``) at ``step``, its latest checkpoint written."""
+
+    def __init__(self, step: int) -> None:
+        super().__init__(f"training stopped on request at step {step}")
+        self.step = step
+
+
+def run(
+    task: Task,
+    out_dir: str | Path,
+    resume: bool = True,
+    progress: bool = True,
+    command: str = "",
+    stop: Callable[[], bool] | None = None,
+) -> RunResult:
     """Train (or resume) ``task`` up to ``task.config.steps``, writing its run folder ``out_dir``.
 
     Parameters
@@ -210,6 +227,9 @@ def run(task: Task, out_dir: str | Path, resume: bool = True, progress: bool = T
         Show a tqdm progress bar (process 0 only).
     command
         The command line that started the run, kept in ``command.txt`` for the manifest.
+    stop
+        Asked after every step (process 0's answer counts): when it returns True the latest
+        checkpoint is written and :class:`Stopped` is raised, so a later ``resume`` continues.
     """
     config = task.config
     world, rank, device, owns_group = start_process(config.device, config.num_threads)
@@ -242,8 +262,9 @@ def run(task: Task, out_dir: str | Path, resume: bool = True, progress: bool = T
         rewards.append(task.step(step, rank, world))
         step += 1
         bar.update()
+        stopping = stop is not None and broadcast_flag(rank == 0 and stop(), device, world)
         validating = step % config.val_every == 0 or step == config.steps
-        if not (validating or step % config.checkpoint_every == 0):
+        if not (validating or stopping or step % config.checkpoint_every == 0):
             continue
         train_reward = mean_over_ranks(float(np.mean(rewards)), device, world)
         rewards = []
@@ -269,6 +290,11 @@ def run(task: Task, out_dir: str | Path, resume: bool = True, progress: bool = T
             bar.set_postfix(train=f"{train_reward:.3f}", val="-" if val is None else f"{val:.3f}")
         if world > 1:
             dist.barrier()
+        if stopping:
+            bar.close()
+            if owns_group:
+                dist.destroy_process_group()
+            raise Stopped(step)
     bar.close()
     wall_s += time.perf_counter() - tic
     if owns_group:

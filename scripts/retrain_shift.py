@@ -1,0 +1,176 @@
+"""Issue 17's measurement: does a retrain on the operator's own missions improve the served router?
+
+An operator whose missions are unlike the synthetic training data (targets clustered in a city's
+districts, the depot at the edge of a 20 km area, small fleets of low capacity and long range)
+sends ``--stored`` missions through the real service (``POST /plan``, ``kmeans+trans`` with the
+active router). Then ``POST /admin/retrain`` fine-tunes the active router on them
+(``data: missions``). Before and after, ``--eval`` missions of the same distribution that the
+service never stored are planned by the service's own ``plan_mission`` with the router version
+that was active, and their objectives compared (Wilcoxon signed-rank test). Run it as
+
+    python -m scripts.retrain_shift --out out/retrain_shift --steps 300 --markdown docs/bench/retrain_shift.md
+
+Everything runs in this process: the app on a SQLite file in ``--out`` (its embedded worker trains
+too), the shipped weights registered as the active version from a copy of ``weights/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+ADMIN = "retrain-shift-admin"
+#: The operator's area: 20 km x 20 km south-west of (8.40 E, 47.28 N) (about 0.27 x 0.18 degrees).
+AREA = (8.40, 47.28, 0.265, 0.18)
+
+
+def operator_mission(seed: int, index: int, planner: str = "kmeans+trans", budget_s: float = 2.0) -> dict:
+    """Mission ``index`` of the operator's distribution as a POST /plan body (see the module docstring)."""
+    from models.generate import GeneratorConfig, generate
+
+    rng = np.random.default_rng([seed, index])
+    config = GeneratorConfig(
+        distribution="clustered",
+        num_targets=int(rng.integers(100, 301)),
+        num_uavs=int(rng.integers(4, 9)),
+        depot=(0.02, float(rng.uniform(0.2, 0.8))),
+        num_clusters=int(rng.integers(3, 7)),
+        cluster_std=0.05,
+        demand=(0.05, 0.2),
+        prize=(0.2, 2.0),
+        capacity=(0.8, 1.4),
+        range=(2.2, 3.2),
+    )
+    instance = generate(config, rng)
+    lon0, lat0, dlon, dlat = AREA
+
+    def lonlat(xy) -> dict:
+        return {"lon": lon0 + float(xy[0]) * dlon, "lat": lat0 + float(xy[1]) * dlat}
+
+    targets = [
+        {"id": f"t{i}", **lonlat(xy), "prize": float(p), "demand": float(q)}
+        for i, (xy, p, q) in enumerate(zip(instance.xy, instance.prize, instance.demand, strict=True))
+    ]
+    fleet = [
+        {"id": f"u{k}", "capacity": float(q), "range_km": float(r) * 20.0}
+        for k, (q, r) in enumerate(zip(instance.capacity, instance.range, strict=True))
+    ]
+    return {"depot": lonlat(instance.depot), "targets": targets, "fleet": fleet, "time_budget_s": budget_s,
+            "planner": planner}  # fmt: skip
+
+
+def objectives(bodies: list[dict], router, budget_s: float) -> np.ndarray:
+    """The service's objective of each mission planned by ``kmeans+trans`` with router version ``router``."""
+    from app.planning import plan_mission
+    from app.schemas import MissionCreate
+
+    out = []
+    for body in bodies:
+        result = plan_mission(MissionCreate.model_validate(body), time_budget_s=budget_s, overhead_s=0.3, seed=0,
+                              router=router, device="cpu")  # fmt: skip
+        out.append(result.objective)
+    return np.array(out)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("out/retrain_shift"))
+    parser.add_argument("--stored", type=int, default=300, help="missions sent through POST /plan (default 300)")
+    parser.add_argument("--eval", type=int, default=20, help="unseen missions scored before and after (20)")
+    parser.add_argument("--steps", type=int, default=300, help="retraining steps (default 300)")
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--data", default="missions", choices=("missions", "mix"))
+    parser.add_argument("--budget", type=float, default=2.0, help="time budget per mission, s (default 2)")
+    parser.add_argument("--markdown", type=Path, help="write the result table here")
+    args = parser.parse_args()
+
+    from fastapi.testclient import TestClient
+    from scipy.stats import wilcoxon
+
+    from app.config import Settings
+    from app.main import create_app
+    from app.planning import VersionFile
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    weights = args.out / "weights"
+    if not weights.exists():
+        shutil.copytree(Path(__file__).resolve().parents[1] / "weights", weights)
+    settings = Settings(database_url=f"sqlite:///{args.out / 'missions.db'}", weights_dir=weights, admin_token=ADMIN,
+                        max_time_budget_s=10, device="cpu")  # fmt: skip
+    auth = {"Authorization": f"Bearer {ADMIN}"}
+    eval_bodies = [operator_mission(2, i, budget_s=args.budget) for i in range(args.eval)]
+    with TestClient(create_app(settings)) as client:
+        while client.get("/readyz").status_code != 200:
+            time.sleep(0.2)
+        [before] = [v for v in client.get("/models").json()["data"] if v["active"] and v["kind"] == "router"]
+        stored = client.get("/missions?limit=1").json()["count"]
+        t0 = time.perf_counter()
+        for i in range(stored, args.stored):  # resumable: missions already stored are not sent again
+            mission = client.post("/plan", json=operator_mission(1, i, budget_s=args.budget)).json()
+            while mission["status"] in ("queued", "running"):
+                time.sleep(0.1)
+                mission = client.get(f"/missions/{mission['id']}").json()
+            if i % 50 == 0:
+                print(f"stored mission {i}: {mission['status']}", flush=True)
+        print(f"{args.stored} missions stored ({time.perf_counter() - t0:.0f} s)", flush=True)
+        base = VersionFile(before["id"], before["name"], weights / f"{before['name']}.pt")
+        j_before = objectives(eval_bodies, base, args.budget)
+        print(f"before: mean J {j_before.mean():.4f} on {args.eval} unseen missions", flush=True)
+        body = {"steps": args.steps, "batch_size": args.batch_size, "data": args.data}
+        run = client.post("/admin/retrain", json=body, headers=auth).json()
+        t1 = time.perf_counter()
+        while (run := client.get(f"/admin/training-runs/{run['id']}", headers=auth).json())["status"] in (
+            "queued",
+            "running",
+        ):
+            time.sleep(10)
+            print(f"run {run['id']}: {run['status']} {run['progress']}", flush=True)
+        wall = time.perf_counter() - t1
+        print(json.dumps(run, indent=1), flush=True)
+        [after] = [v for v in client.get("/models").json()["data"] if v["active"] and v["kind"] == "router"]
+    new = [v for v in (run["model_version_id"],) if v is not None]
+    if not new:
+        raise SystemExit(f"the run registered no version: {run['status']} {run['error']}")
+    version = VersionFile(run["model_version_id"], f"router-run{run['id']}", weights / f"router-run{run['id']}.pt")
+    j_after = objectives(eval_bodies, version, args.budget)
+    gain = j_after.mean() / j_before.mean() - 1
+    p = wilcoxon(j_after, j_before).pvalue
+    synthetic = run["val_reward"] / run["baseline_val_reward"] - 1
+    held = settings.holdout_missions
+    ahead = int((j_after > j_before).sum())
+    rows = [
+        ("stored missions (training + held out)", f"{args.stored} ({args.stored - held} + {held})"),
+        ("retraining", f"{args.steps} steps x {args.batch_size} sub-problems, data `{args.data}`, from the active"),
+        ("retraining wall time (pool, training, scoring)", f"{wall / 60:.1f} min"),
+        ("activated", f"{run['activated']} (active after: {after['name']})"),
+        (
+            "held-out missions, mean J new / active",
+            f"{run['holdout_objective']:.4f} / {run['baseline_holdout_objective']:.4f}",
+        ),
+        (
+            "fixed synthetic set, reward new / active",
+            f"{run['val_reward']:.4f} / {run['baseline_val_reward']:.4f} ({100 * synthetic:+.2f} %)",
+        ),
+        (
+            f"{args.eval} unseen missions, mean J before / after",
+            f"{j_before.mean():.4f} / {j_after.mean():.4f} ({100 * gain:+.2f} %, Wilcoxon p = {p:.3g}, "
+            f"{ahead}/{args.eval} ahead)",
+        ),
+    ]
+    table = "| | |\n| :--- | :--- |\n" + "".join(f"| {a} | {b} |\n" for a, b in rows)
+    print(table)
+    if args.markdown:
+        command = (
+            f"python -m scripts.retrain_shift --out {args.out} --stored {args.stored} --eval {args.eval} "
+            f"--steps {args.steps} --batch-size {args.batch_size} --data {args.data} --budget {args.budget}"
+        )
+        args.markdown.write_text(f"Command: `{command} --markdown {args.markdown}`\n\n{table}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,130 @@
+"""Router sub-problems built from planned missions (models/neural/mission_pool.py), and a POMO step on them."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from models.generate import GeneratorConfig, generate
+from models.neural.mission_pool import (
+    PoolConfig,
+    allocation_subproblems,
+    load_pool,
+    mission_subproblems,
+    plan_allocation,
+    save_pool,
+)
+from models.planners import build_planner
+from models.problem import Plan, evaluate, violations
+
+
+@pytest.fixture(scope="module")
+def planned():
+    """A clustered 60-target mission with its depot at the edge, planned by kmeans+ortools."""
+    config = GeneratorConfig(
+        distribution="clustered", num_targets=60, num_uavs=4, depot=(0.02, 0.5), capacity=(0.6, 1.0)
+    )
+    instance = generate(config, np.random.default_rng(7))
+    plan = build_planner("kmeans+ortools").solve(instance, 1.0, 0)
+    assert not violations(instance, plan) and sum(map(len, plan.routes)) > 0
+    return instance, plan
+
+
+def test_the_plan_allocation_holds_each_route_then_the_unserved_targets_nearest_to_it(planned):
+    """Every target is in exactly one UAV's allocation; a UAV's allocation starts with its route in
+    visiting order, and an unserved target goes to the route whose nearest visited target is closest."""
+    instance, plan = planned
+    allocation = plan_allocation(instance, plan.routes)
+    assert sorted(np.concatenate(allocation).tolist()) == list(range(instance.num_targets))
+    visited = [t for route in plan.routes for t in route]
+    for k, (route, targets) in enumerate(zip(plan.routes, allocation, strict=True)):
+        assert targets[: len(route)].tolist() == list(route)
+        for extra in targets[len(route) :]:
+            gaps = np.linalg.norm(instance.xy[visited] - instance.xy[extra], axis=1)
+            owner = next(j for j, r in enumerate(plan.routes) if visited[int(gaps.argmin())] in r)
+            assert owner == k
+
+
+def test_exact_subproblems_carry_the_stored_routes_feasibly_at_their_own_objective(planned):
+    """Without copies, each flying UAV gives one sub-problem whose first targets are its route: the route,
+    replayed there, is feasible and has the prize minus alpha times length of the UAV's part of the plan."""
+    instance, plan = planned
+    config = PoolConfig(copies=0, kmeans_draws=0)
+    subs = allocation_subproblems(instance, plan_allocation(instance, plan.routes), config, np.random.default_rng(0))
+    flying = [k for k, route in enumerate(plan.routes) if route]
+    assert len(subs) == len(flying)
+    for sub, k in zip(subs, flying, strict=True):
+        route, one = plan.routes[k], sub.instance
+        assert one.num_uavs == 1 and one.capacity[0] == instance.capacity[k] and one.range[0] == instance.range[k]
+        np.testing.assert_array_equal(one.xy[: len(route)], instance.xy[list(route)])
+        replay = Plan((tuple(range(len(route))),))
+        assert not violations(one, replay)
+        alone = Plan(tuple(route if j == k else () for j in range(instance.num_uavs)))
+        length = evaluate(instance, alone).distance
+        assert evaluate(one, replay).objective == pytest.approx(instance.prize[list(route)].sum() - one.alpha * length)
+
+
+def test_copies_are_perturbed_within_their_bounds_and_a_seed_fixes_the_pool(planned, tmp_path):
+    """Each exact sub-problem has `copies` copies with at most its targets, capacity and range within
+    the scale; the same seed gives the same pool, and a pool file reads back unchanged."""
+    instance, plan = planned
+    config = PoolConfig(copies=2, kmeans_draws=1, scale=0.1)
+    subs = mission_subproblems(instance, plan.routes, config, np.random.default_rng(3))
+    again = mission_subproblems(instance, plan.routes, config, np.random.default_rng(3))
+    assert len(subs) % 3 == 0 and len(subs) == len(again)
+    for exact, *copies in (subs[i : i + 3] for i in range(0, len(subs), 3)):
+        for copy in copies:
+            assert 1 <= copy.instance.num_targets <= exact.instance.num_targets
+            assert 0.9 <= copy.instance.capacity[0] / exact.instance.capacity[0] <= 1.1
+            assert 0.9 <= copy.instance.range[0] / exact.instance.range[0] <= 1.1
+    for a, b in zip(subs, again, strict=True):
+        np.testing.assert_array_equal(a.instance.xy, b.instance.xy)
+    back = load_pool(save_pool(tmp_path / "pool.npz", subs))
+    assert len(back) == len(subs)
+    for a, b in zip(subs, back, strict=True):
+        for field in ("xy", "prize", "demand", "capacity", "range", "start", "end"):
+            np.testing.assert_array_equal(getattr(a.instance, field), getattr(b.instance, field))
+
+
+def test_a_file_that_is_not_a_pool_is_refused(tmp_path):
+    np.savez(tmp_path / "other.npz", xy=np.zeros(3))
+    with pytest.raises(ValueError, match="not a router pool"):
+        load_pool(tmp_path / "other.npz")
+
+
+def test_a_pomo_step_draws_its_share_from_the_pool(planned, tmp_path):
+    """With pool_share 1 every sub-problem of a step comes from the pool; the step trains (finite reward)."""
+    import torch
+
+    from models.neural.config import load_config
+    from models.neural.train import RouterTask
+
+    instance, plan = planned
+    pool = save_pool(
+        tmp_path / "pool.npz", mission_subproblems(instance, plan.routes, PoolConfig(), np.random.default_rng(0))
+    )
+    base = load_config("configs/router_smoke.json")
+    config = dataclasses.replace(base, pool=str(pool), pool_share=1.0, batch_size=4, num_threads=1)
+    task = RouterTask(config)
+    task.build(torch.device("cpu"), fresh=True)
+    drawn: list = []
+    real = task.pool
+    task.pool = _Recording(real, drawn)
+    assert np.isfinite(task.step(0, 0, 1))
+    assert len(drawn) == 4
+    with pytest.raises(ValueError, match="needs a pool"):
+        dataclasses.replace(base, pool_share=0.5)
+
+
+class _Recording(list):
+    """A pool that records which rows a step takes."""
+
+    def __init__(self, rows, taken):
+        super().__init__(rows)
+        self.taken = taken
+
+    def __getitem__(self, index):
+        self.taken.append(index)
+        return super().__getitem__(index)
