@@ -190,12 +190,47 @@ def _train_router(worker, run_id: int, options: dict, out_dir: Path, watch: _Wat
     result = _train_watched(watch, lambda stop: train_router(config, out_dir, resume=True, progress=False, stop=stop))
     weights = settings.weights_dir / f"router-run{run_id}.pt"
     export_weights(out_dir, weights, "latest" if share > 0 else "best")
+    if share > 0 and config.init_weights:
+        _blend_back(weights, Path(config.init_weights), config, settings.activation_tolerance)
 
     def scoring(worker) -> tuple[str, Callable[[Path], float]]:
         return crud.validation_set_key(config.to_dict()), lambda file: score_weights(file, config)
 
     holdout = _holdout(worker, options, "kmeans+trans", lambda file: {"router_weights": file})
     return _Trained("router", weights, _progress(result, options, watch), scoring, holdout)
+
+
+#: Shares of the fine-tuning kept when a router trained on stored missions is blended back towards
+#: its start weights, largest first (1: the fine-tuned router itself).
+BLEND_SHARES = (1.0, 0.75, 0.5, 0.375, 0.25, 0.125)
+
+
+def _blend_back(weights: Path, start: Path, config, tolerance: float) -> None:
+    """Replace ``weights`` (fine-tuned from ``start`` on stored missions) by the largest blend
+    ``start + share * (weights - start)`` of :data:`BLEND_SHARES` that scores within ``tolerance`` of
+    ``start`` on the fixed synthetic set (weight-space ensembling, WiSE-FT: fine-tuning on a new
+    distribution forgets the old one; the blend keeps most of the gain and the old score). The smallest
+    share when none does. The held-out missions are not looked at; the share goes into the manifest."""
+    import json
+
+    from models.neural.checkpoint import blend_weights, manifest_path
+
+    floor = score_weights(start, config)
+    floor -= tolerance * abs(floor)
+    trained = weights.with_name(weights.stem + ".tuned.pt")
+    weights.replace(trained)
+    for share in BLEND_SHARES:
+        blend_weights(start, trained, share, weights)
+        synthetic = score_weights(weights, config)
+        if synthetic >= floor:
+            break
+    manifest = manifest_path(weights)
+    record = json.loads(manifest.read_text())
+    record["blend"] = {"share": share, "start": str(start), "start_sha256": crud.file_sha256(start),
+                       "synthetic_score": synthetic, "synthetic_floor": floor}  # fmt: skip
+    record["sha256"] = crud.file_sha256(weights)
+    manifest.write_text(json.dumps(record, indent=2) + "\n")
+    log.info("router blended back to %.3f of its fine-tuning (synthetic %.4f, floor %.4f)", share, synthetic, floor)
 
 
 def _router_pool(worker, options: dict, out_dir: Path) -> Path:

@@ -1,12 +1,13 @@
 """Issue 17's measurement: does a retrain on the operator's own missions improve the served router?
 
-An operator whose missions are unlike the synthetic training data (targets clustered in a city's
-districts, the depot at the edge of a 20 km area, small fleets of low capacity and long range)
-sends ``--stored`` missions through the real service (``POST /plan``, ``kmeans+trans`` with the
-active router). Then ``POST /admin/retrain`` fine-tunes the active router on them
-(``data: missions``). Before and after, ``--eval`` missions of the same distribution that the
-service never stored are planned by the service's own ``plan_mission`` with the router version
-that was active, and their objectives compared (Wilcoxon signed-rank test). Run it as
+An operator whose missions are unlike the synthetic training data (300-450 light deliveries
+clustered in a city's districts, the depot at the edge of a 20 km area, two to four UAVs of large
+capacity, so that each UAV's share is 100-200 targets where the router was trained on 10-80)
+sends ``--stored`` missions through the real service (``POST /plan`` with the default planner).
+Then ``POST /admin/retrain`` fine-tunes the active router on them (``--data``). Before and after,
+``--eval`` missions of the same distribution that the service never stored are planned with
+``kmeans+trans`` by the service's own ``plan_mission`` with the router version that was active,
+and their objectives compared (Wilcoxon signed-rank test). Run it as
 
     python -m scripts.retrain_shift --out out/retrain_shift --steps 300 --markdown docs/bench/retrain_shift.md
 
@@ -29,22 +30,22 @@ ADMIN = "retrain-shift-admin"
 AREA = (8.40, 47.28, 0.265, 0.18)
 
 
-def operator_mission(seed: int, index: int, planner: str = "kmeans+trans", budget_s: float = 2.0) -> dict:
+def operator_mission(seed: int, index: int, planner: str | None = None, budget_s: float = 2.0) -> dict:
     """Mission ``index`` of the operator's distribution as a POST /plan body (see the module docstring)."""
     from models.generate import GeneratorConfig, generate
 
     rng = np.random.default_rng([seed, index])
     config = GeneratorConfig(
         distribution="clustered",
-        num_targets=int(rng.integers(100, 301)),
-        num_uavs=int(rng.integers(4, 9)),
+        num_targets=int(rng.integers(300, 451)),
+        num_uavs=int(rng.integers(2, 5)),
         depot=(0.02, float(rng.uniform(0.2, 0.8))),
         num_clusters=int(rng.integers(3, 7)),
         cluster_std=0.05,
-        demand=(0.05, 0.2),
+        demand=(0.02, 0.06),
         prize=(0.2, 2.0),
-        capacity=(0.8, 1.4),
-        range=(2.2, 3.2),
+        capacity=(3.0, 5.0),
+        range=(2.0, 3.0),
     )
     instance = generate(config, rng)
     lon0, lat0, dlon, dlat = AREA
@@ -60,8 +61,8 @@ def operator_mission(seed: int, index: int, planner: str = "kmeans+trans", budge
         {"id": f"u{k}", "capacity": float(q), "range_km": float(r) * 20.0}
         for k, (q, r) in enumerate(zip(instance.capacity, instance.range, strict=True))
     ]
-    return {"depot": lonlat(instance.depot), "targets": targets, "fleet": fleet, "time_budget_s": budget_s,
-            "planner": planner}  # fmt: skip
+    body = {"depot": lonlat(instance.depot), "targets": targets, "fleet": fleet, "time_budget_s": budget_s}
+    return body | ({"planner": planner} if planner else {})
 
 
 def objectives(bodies: list[dict], router, budget_s: float) -> np.ndarray:
@@ -87,6 +88,7 @@ def main() -> None:
     parser.add_argument("--data", default="missions", choices=("missions", "mix"))
     parser.add_argument("--budget", type=float, default=2.0, help="time budget per mission, s (default 2)")
     parser.add_argument("--markdown", type=Path, help="write the result table here")
+    parser.add_argument("--store-only", action="store_true", help="store the missions, then stop")
     args = parser.parse_args()
 
     from fastapi.testclient import TestClient
@@ -118,8 +120,10 @@ def main() -> None:
             if i % 50 == 0:
                 print(f"stored mission {i}: {mission['status']}", flush=True)
         print(f"{args.stored} missions stored ({time.perf_counter() - t0:.0f} s)", flush=True)
+        if args.store_only:
+            return
         base = VersionFile(before["id"], before["name"], weights / f"{before['name']}.pt")
-        j_before = objectives(eval_bodies, base, args.budget)
+        j_before = objectives([b | {"planner": "kmeans+trans"} for b in eval_bodies], base, args.budget)
         print(f"before: mean J {j_before.mean():.4f} on {args.eval} unseen missions", flush=True)
         body = {"steps": args.steps, "batch_size": args.batch_size, "data": args.data}
         run = client.post("/admin/retrain", json=body, headers=auth).json()
@@ -137,7 +141,7 @@ def main() -> None:
     if not new:
         raise SystemExit(f"the run registered no version: {run['status']} {run['error']}")
     version = VersionFile(run["model_version_id"], f"router-run{run['id']}", weights / f"router-run{run['id']}.pt")
-    j_after = objectives(eval_bodies, version, args.budget)
+    j_after = objectives([b | {"planner": "kmeans+trans"} for b in eval_bodies], version, args.budget)
     gain = j_after.mean() / j_before.mean() - 1
     p = wilcoxon(j_after, j_before).pvalue
     synthetic = run["val_reward"] / run["baseline_val_reward"] - 1
@@ -145,7 +149,7 @@ def main() -> None:
     ahead = int((j_after > j_before).sum())
     rows = [
         ("stored missions (training + held out)", f"{args.stored} ({args.stored - held} + {held})"),
-        ("retraining", f"{args.steps} steps x {args.batch_size} sub-problems, data `{args.data}`, from the active"),
+        ("retraining", f"{args.steps} steps x {args.batch_size}, data `{args.data}`, from the active router"),
         ("retraining wall time (pool, training, scoring)", f"{wall / 60:.1f} min"),
         ("activated", f"{run['activated']} (active after: {after['name']})"),
         (

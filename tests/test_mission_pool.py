@@ -128,3 +128,26 @@ class _Recording(list):
     def __getitem__(self, index):
         self.taken.append(index)
         return super().__getitem__(index)
+
+
+def test_a_blend_of_two_routers_lies_between_them_parameter_by_parameter(tmp_path):
+    """blend_weights: share 0 is the start, 1 the trained router, 0.25 a quarter of the way, for every parameter."""
+    import torch
+
+    from models.neural.checkpoint import blend_weights, load_weights, save_weights
+    from models.neural.config import PolicyConfig
+    from models.neural.policy import RoutingPolicy
+
+    config = PolicyConfig(d_model=16, num_layers=1, num_heads=2, d_ff=32)
+    torch.manual_seed(0)
+    start, trained = (save_weights(RoutingPolicy(config), tmp_path / f"{n}.pt") for n in ("start", "trained"))
+    ends = [load_weights(f).state_dict() for f in (start, trained)]
+    for share in (0.0, 0.25, 1.0):
+        blended = load_weights(blend_weights(start, trained, share, tmp_path / "blend.pt")).state_dict()
+        for key, value in blended.items():
+            torch.testing.assert_close(value, ends[0][key] + share * (ends[1][key] - ends[0][key]))
+    other = save_weights(RoutingPolicy(PolicyConfig(d_model=8, num_layers=1, num_heads=2, d_ff=16)), tmp_path / "o.pt")
+    with pytest.raises(ValueError, match="different architectures"):
+        blend_weights(start, other, 0.5, tmp_path / "x.pt")
+    with pytest.raises(ValueError, match="share"):
+        blend_weights(start, trained, 1.5, tmp_path / "x.pt")

@@ -37,8 +37,9 @@ def test_config_files_map_one_to_one_onto_the_dataclass(name):
     assert config.to_dict() == raw
     assert (config.policy.d_model, config.policy.num_layers, config.policy.num_heads) == (128, 3, 8)
     assert config.num_augmentations == 8 and config.max_grad_norm == 1.0
-    own = {"router_supervised.json": 3e-4, "router_sl_finetune.json": 3e-5}  # issue 16's two phases
-    assert config.lr == own.get(name, 1e-5 if "decay" in name else 1e-4)  # the decay runs fine-tune at a tenth
+    own = {"router_supervised.json": 3e-4, "router_supervised_warm.json": 1e-4, "router_sl_finetune.json": 3e-5,
+           "router_retrain.json": 3e-5}  # fmt: skip
+    assert config.lr == own.get(name, 1e-5 if "decay" in name else 1e-4)  # decay runs: a tenth; issue 16: own
 
 
 @pytest.mark.parametrize(

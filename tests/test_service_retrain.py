@@ -228,6 +228,10 @@ def test_activation_needs_the_held_out_missions_and_the_fixed_set(
         5.0,
     )
     assert done["activated"] is activated
+    manifest = json.loads((tmp_path / f"router-run{done['id']}.manifest.json").read_text())
+    # blended back towards the start weights until within the tolerance on the fixed set (here: never, at 2 %)
+    assert manifest["blend"]["share"] == (0.125 if synthetic_drop > 0.005 else 1.0)
+    assert manifest["sha256"] == crud.file_sha256(tmp_path / f"router-run{done['id']}.pt")
 
 
 def test_the_activation_rule():

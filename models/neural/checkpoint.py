@@ -21,6 +21,7 @@ from .policy import RoutingPolicy
 
 __all__ = [
     "Checkpoint",
+    "blend_weights",
     "load_checkpoint",
     "load_policy_file",
     "load_weights",
@@ -87,6 +88,26 @@ def save_weights(policy: RoutingPolicy, path: str | Path) -> Path:
 def load_weights(path: str | Path, device: torch.device | str = "cpu") -> RoutingPolicy:
     """A :class:`RoutingPolicy` in eval mode from a file of :func:`save_weights`."""
     return load_policy_file(path, RoutingPolicy, WEIGHTS_FORMAT, "a router", device)
+
+
+def blend_weights(start: str | Path, trained: str | Path, share: float, out: str | Path) -> Path:
+    """Write to ``out`` the router ``start + share * (trained - start)``, parameter by parameter.
+
+    Weight-space ensembling of a fine-tuned model with the one it started from (WiSE-FT,
+    Wortsman et al., CVPR 2022): ``share`` 1 is the fine-tuned router, 0 the start; in between it
+    keeps much of the fine-tuning's gain on the new data and much of the start's score on the old.
+    Both files must hold the same architecture.
+    """
+    if not 0.0 <= share <= 1.0:
+        raise ValueError("share must lie in [0, 1].")
+    base, tuned = load_weights(start), load_weights(trained)
+    if base.config != tuned.config:
+        raise ValueError(f"{start} and {trained} hold different architectures.")
+    ends = base.state_dict(), tuned.state_dict()
+    base.load_state_dict(
+        {key: a + share * (ends[1][key] - a) if a.is_floating_point() else a for key, a in ends[0].items()}
+    )
+    return save_weights(base, out)
 
 
 def manifest_path(weights: str | Path) -> Path:

@@ -66,7 +66,7 @@ class PoolConfig:
 
     copies: int = 3
     kmeans_draws: int = 1
-    max_targets: int = 100
+    max_targets: int = 200
     drop: float = 0.3
     jitter: float = 0.01
     scale: float = 0.1
