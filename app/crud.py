@@ -776,14 +776,18 @@ def select_training_missions(
 
     A ``ValueError`` when fewer than ``holdout + 1`` missions match (nothing would be left to train on).
     """
-    from datetime import datetime
+    from datetime import UTC, datetime
+
+    def epoch(text: str) -> float:  # RFC 3339 as stored by the request's JSON; no offset: UTC
+        moment = datetime.fromisoformat(text)
+        return (moment if moment.tzinfo else moment.replace(tzinfo=UTC)).timestamp()
 
     query = select(Mission.id, Mission.request).join(PlanResult, PlanResult.mission_id == Mission.id)
     query = query.where(Mission.status == "done")
     if chosen.get("since"):
-        query = query.where(Mission.created_at >= datetime.fromisoformat(chosen["since"]).timestamp())
+        query = query.where(Mission.created_at >= epoch(chosen["since"]))
     if chosen.get("until"):
-        query = query.where(Mission.created_at < datetime.fromisoformat(chosen["until"]).timestamp())
+        query = query.where(Mission.created_at < epoch(chosen["until"]))
     if chosen.get("client"):
         query = query.where(Mission.owner == chosen["client"])
     low, high = chosen.get("min_targets"), chosen.get("max_targets")

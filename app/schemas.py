@@ -438,13 +438,24 @@ class ModelVersionsPublic(BaseModel):
     count: int
 
 
+def _rfc3339_only(value: object) -> object:
+    """A time in a filter is an RFC 3339 string, never a number (the schema says so)."""
+    if not isinstance(value, str):
+        raise ValueError("must be an RFC 3339 date-time string")
+    return value
+
+
+#: A time a filter compares with: RFC 3339 (without an offset: UTC).
+FilterTime = Annotated[datetime, BeforeValidator(_rfc3339_only)]
+
+
 class MissionFilter(BaseModel):
     """Which stored missions a retraining on ``missions`` uses: finished ones with a plan, all of them by
     default; the most recent ``HOLDOUT_MISSIONS`` of the selection are held out for scoring."""
 
     model_config = _STRICT
-    since: datetime | None = Field(default=None, strict=False, description="Created at or after (RFC 3339).")
-    until: datetime | None = Field(default=None, strict=False, description="Created before (RFC 3339).")
+    since: FilterTime | None = Field(default=None, strict=False, description="Created at or after (RFC 3339).")
+    until: FilterTime | None = Field(default=None, strict=False, description="Created before (RFC 3339).")
     client: str | None = Field(default=None, min_length=1, max_length=64, description="Sent with this client's key.")
     min_targets: int | None = Field(default=None, ge=0, description="At least this many targets.")
     max_targets: int | None = Field(default=None, ge=0, description="At most this many targets.")
@@ -488,7 +499,7 @@ class RetrainCreate(BaseModel):
         "(c-act) built from the stored missions' plans; mix: mission_share of each step from the missions.",
     )
     mission_share: float = Field(
-        default=0.5, ge=0.0, le=1.0, strict=False, description="With data 'mix': the share drawn from missions."
+        default=0.5, ge=0.0, le=1.0, description="With data 'mix': the share drawn from missions."
     )
     missions: MissionFilter = Field(
         default_factory=MissionFilter, description="Which stored missions (data 'missions' or 'mix')."

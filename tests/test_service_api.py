@@ -263,7 +263,7 @@ def test_admin_routes_need_the_token(fresh_database_url, tmp_path):
         wrong = admin_client.post("/admin/retrain", json={}, headers={"Authorization": "Bearer nope"})
         assert (wrong.status_code, wrong.json()) == (403, {"detail": "Invalid admin token"})
         auth = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
-        too_long = admin_client.post("/admin/retrain", json={"steps": 10_000}, headers=auth)
+        too_long = admin_client.post("/admin/retrain", json={"steps": settings.max_train_steps + 1}, headers=auth)
         assert too_long.status_code == 422
         accepted = admin_client.post("/admin/retrain", json={"model": "router", "steps": 2}, headers=auth)
         assert accepted.status_code == 202

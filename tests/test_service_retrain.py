@@ -18,7 +18,7 @@ from app import crud, training
 from app.main import create_app
 from app.planning import mission_instance, stored_routes
 from app.schemas import MissionCreate
-from app.tables import Job
+from app.tables import Job, Mission
 from models.neural.mission_pool import load_pool
 from models.problem import Plan, violations
 
@@ -143,16 +143,44 @@ def test_a_second_start_keeps_the_frozen_missions_and_start_weights(fresh_databa
     assert (first["init_version_id"], first["init_weights"]) == (None, None)  # no active router
 
 
-def _store_done(session, request: MissionCreate) -> None:
-    """A done mission with the empty plan, stored as a worker would."""
-    from app.tables import Mission, PlanResult
+def test_the_mission_filter_selects_by_time_client_and_size(fresh_database_url, tmp_path):
+    """since / until (RFC 3339), client and target counts select the missions, newest first."""
+    from datetime import UTC, datetime
 
-    mission = Mission(request=request.model_dump(mode="json"), request_hash="x", status="done")
+    settings = make_settings(fresh_database_url, tmp_path, embedded_worker=False)
+    app = create_app(settings)
+    with TestClient(app) as client:
+        wait_ready(client)
+        with app.state.sessions() as session:
+            small = MissionCreate.model_validate(district(0) | {"targets": district(0)["targets"][:4]})
+            ids = [_store_done(session, r, owner) for r, owner in
+                   [(small, "a"), (MissionCreate.model_validate(district(1)), "a"),
+                    (MissionCreate.model_validate(district(2)), "b")]]  # fmt: skip
+            middle = datetime.fromtimestamp(session.get(Mission, ids[1]).created_at, UTC).isoformat()
+
+            def chosen(**only):
+                held, train = crud.select_training_missions(session, only, 0, 10)
+                return held + train
+
+            assert chosen() == ids[::-1]
+            assert chosen(client="a") == [ids[1], ids[0]]
+            assert chosen(min_targets=5) == [ids[2], ids[1]] and chosen(max_targets=4) == [ids[0]]
+            assert chosen(since=middle) == [ids[2], ids[1]] and chosen(until=middle) == [ids[0]]
+            with pytest.raises(ValueError, match="1 stored missions match"):
+                crud.select_training_missions(session, {"client": "b"}, 1, 10)
+
+
+def _store_done(session, request: MissionCreate, owner: str | None = None) -> str:
+    """A done mission with the empty plan, stored as a worker would; its id."""
+    from app.tables import PlanResult
+
+    mission = Mission(request=request.model_dump(mode="json"), request_hash="x", status="done", owner=owner)
     session.add(mission)
     session.flush()
     session.add(PlanResult(mission_id=mission.id, summary={}, routes={u.id: [] for u in request.fleet}))
     session.commit()
     time.sleep(0.01)
+    return mission.id
 
 
 def test_too_few_stored_missions_fail_the_run_with_a_clear_error(fresh_database_url, tmp_path):
@@ -282,8 +310,13 @@ def test_retrain_options_are_checked():
 
     from app.schemas import RetrainCreate
 
-    for body in ({"from": "yesterday"}, {"data": "everything"}, {"mission_share": 1.5}, {"missions": {"client": ""}}):
+    bad = ({"from": "yesterday"}, {"data": "everything"}, {"mission_share": 1.5}, {"missions": {"client": ""}},
+           {"missions": {"until": 0}}, {"missions": {"since": "yesterday"}})  # fmt: skip
+    for body in bad:
         with pytest.raises(ValidationError):
             RetrainCreate.model_validate(body)
     assert RetrainCreate.model_validate({"data": "mix", "mission_share": 0.25}).share() == 0.25
+    assert RetrainCreate.model_validate({"data": "mix", "mission_share": 1}).share() == 1
+    with pytest.raises(ValidationError):
+        RetrainCreate.model_validate({"mission_share": False})
     assert RetrainCreate.model_validate({}).start == "active"
