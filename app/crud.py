@@ -791,13 +791,18 @@ def select_training_missions(
     if chosen.get("client"):
         query = query.where(Mission.owner == chosen["client"])
     low, high = chosen.get("min_targets"), chosen.get("max_targets")
-    ids: list[str] = []
-    for mission_id, request in session.execute(query.order_by(Mission.created_at.desc(), Mission.id.desc())):
-        size = len(request.get("targets", []))
-        if (low is None or size >= low) and (high is None or size <= high):
-            ids.append(mission_id)
-            if len(ids) == holdout + max_missions:
-                break
+    query = query.order_by(Mission.created_at.desc(), Mission.id.desc())
+    wanted = holdout + max_missions
+    if low is None and high is None:  # no size filter: the ids only, the database cuts the list
+        ids = list(session.scalars(query.with_only_columns(Mission.id).limit(wanted)))
+    else:  # the size is in the request's JSON
+        ids = []
+        for mission_id, request in session.execute(query):
+            size = len(request.get("targets", []))
+            if (low is None or size >= low) and (high is None or size <= high):
+                ids.append(mission_id)
+                if len(ids) == wanted:
+                    break
     if len(ids) <= holdout:
         raise ValueError(
             f"{len(ids)} stored missions match the filter; retraining on missions needs more than the "

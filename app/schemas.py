@@ -55,6 +55,7 @@ __all__ = [
     "UnservedReason",
     "UnservedTarget",
     "epoch_time",
+    "mission_share",
     "rfc3339",
 ]
 
@@ -507,7 +508,12 @@ class RetrainCreate(BaseModel):
 
     def share(self) -> float:
         """The share of each step drawn from the stored missions."""
-        return {"synthetic": 0.0, "missions": 1.0, "mix": self.mission_share}[self.data]
+        return mission_share(self.data, self.mission_share)
+
+
+def mission_share(data: str, share: float) -> float:
+    """The share of each training step a run on ``data`` draws from the stored missions (``share``: a mix's)."""
+    return {"synthetic": 0.0, "missions": 1.0, "mix": share}[data]
 
 
 class TrainingRunPublic(BaseModel):

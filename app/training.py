@@ -162,9 +162,10 @@ def run_training(worker, claim) -> None:
 
 
 def _share(options: dict) -> float:
-    """The share of each step drawn from the stored missions (0: synthetic data only)."""
-    data = options.get("data", "synthetic")
-    return {"synthetic": 0.0, "missions": 1.0}.get(data, float(options.get("mission_share", 0.5)))
+    """The share of each step drawn from the stored missions (runs queued before ``data`` existed: none)."""
+    from .schemas import mission_share
+
+    return mission_share(options.get("data", "synthetic"), float(options.get("mission_share", 0.5)))
 
 
 def _train_router(worker, run_id: int, options: dict, out_dir: Path, watch: _Watch) -> _Trained:

@@ -137,8 +137,7 @@ def main() -> None:
         wall = time.perf_counter() - t1
         print(json.dumps(run, indent=1), flush=True)
         [after] = [v for v in client.get("/models").json()["data"] if v["active"] and v["kind"] == "router"]
-    new = [v for v in (run["model_version_id"],) if v is not None]
-    if not new:
+    if run["model_version_id"] is None:
         raise SystemExit(f"the run registered no version: {run['status']} {run['error']}")
     version = VersionFile(run["model_version_id"], f"router-run{run['id']}", weights / f"router-run{run['id']}.pt")
     j_after = objectives([b | {"planner": "kmeans+trans"} for b in eval_bodies], version, args.budget)

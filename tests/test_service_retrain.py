@@ -156,7 +156,8 @@ def test_the_mission_filter_selects_by_time_client_and_size(fresh_database_url, 
             ids = [_store_done(session, r, owner) for r, owner in
                    [(small, "a"), (MissionCreate.model_validate(district(1)), "a"),
                     (MissionCreate.model_validate(district(2)), "b")]]  # fmt: skip
-            middle = datetime.fromtimestamp(session.get(Mission, ids[1]).created_at, UTC).isoformat()
+            between = sum(session.get(Mission, i).created_at for i in ids[:2]) / 2  # 10 ms apart: no rounding matters
+            middle = datetime.fromtimestamp(between, UTC).isoformat()
 
             def chosen(**only):
                 held, train = crud.select_training_missions(session, only, 0, 10)

@@ -109,17 +109,15 @@ def plan_allocation(instance: Instance, routes: Sequence[Sequence[int]]) -> list
     An unserved target goes to the route whose nearest visited target is closest to it; UAVs
     with an empty route get none.
     """
+    from scipy.spatial import cKDTree
+
     served = [np.asarray(route, dtype=np.int64) for route in routes]
     owners = np.concatenate([np.full(len(r), k) for k, r in enumerate(served)]) if served else np.zeros(0, int)
     visited = np.concatenate(served) if served else np.zeros(0, np.int64)
-    extra: list[list[int]] = [[] for _ in routes]
-    if visited.size:
-        unserved = np.setdiff1d(np.arange(instance.num_targets), visited)
-        if unserved.size:
-            gaps = np.linalg.norm(instance.xy[unserved][:, None] - instance.xy[visited][None], axis=-1)
-            for target, k in zip(unserved, owners[gaps.argmin(1)], strict=True):
-                extra[int(k)].append(int(target))
-    return [np.concatenate([r, np.asarray(e, dtype=np.int64)]) for r, e in zip(served, extra, strict=True)]
+    unserved = np.setdiff1d(np.arange(instance.num_targets), visited) if visited.size else visited
+    # each unserved target's nearest visited target (a KD-tree: no unserved x visited matrix)
+    owner = owners[cKDTree(instance.xy[visited]).query(instance.xy[unserved])[1]] if unserved.size else owners[:0]
+    return [np.concatenate([r, unserved[owner == k]]) for k, r in enumerate(served)]
 
 
 def _perturbed(sub: Subproblem, config: PoolConfig, rng: np.random.Generator) -> Subproblem:
