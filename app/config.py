@@ -114,10 +114,12 @@ class Settings(BaseSettings):
         "was measured on, and decides whether the new version becomes active (with the held-out missions).",
     )
     cact_config: Path = Field(
-        default=_ROOT / "configs" / "cact.json",
+        default=_ROOT / "configs" / "cact_retrain.json",
         description="C-ACT (allocator) training config a retraining with model 'c-act' starts from: the request "
-        "sets the steps (split between Phases II and III in the config's ratio) and the batch size, the router "
-        "starts from the active router version; its fixed validation missions decide activation.",
+        "sets the steps (split between Phases 0, II and III in the config's ratio), the batch size, the start "
+        "weights and the stored missions, the router starts from the active router version; its fixed validation "
+        "missions decide activation (with the held-out missions). The default fine-tunes at lambda = 1 in Phase "
+        "II only (no curriculum, no router steps).",
     )
     webhook_allowed_hosts: str = Field(
         default="",

@@ -485,7 +485,7 @@ class RetrainCreate(BaseModel):
         default=20,
         gt=0,
         le=1_000_000,
-        description="Training steps (at most MAX_TRAIN_STEPS); c-act: Phases II + III, split in the config's ratio.",
+        description="Training steps (at most MAX_TRAIN_STEPS); c-act: Phases 0, II and III in the config's ratio.",
     )
     batch_size: int = Field(default=8, gt=0, le=256, description="Sub-problems (router) or missions (c-act) per step.")
     start: Literal["active", "scratch"] = Field(

@@ -192,7 +192,8 @@ def _train_router(worker, run_id: int, options: dict, out_dir: Path, watch: _Wat
     weights = settings.weights_dir / f"router-run{run_id}.pt"
     export_weights(out_dir, weights, "latest" if share > 0 else "best")
     if share > 0 and config.init_weights:
-        _blend_back(weights, Path(config.init_weights), config, settings.activation_tolerance)
+        _blend_back(weights, Path(config.init_weights), lambda file: score_weights(file, config),
+                    settings.activation_tolerance, "router")  # fmt: skip
 
     def scoring(worker) -> tuple[str, Callable[[Path], float]]:
         return crud.validation_set_key(config.to_dict()), lambda file: score_weights(file, config)
@@ -201,37 +202,53 @@ def _train_router(worker, run_id: int, options: dict, out_dir: Path, watch: _Wat
     return _Trained("router", weights, _progress(result, options, watch), scoring, holdout)
 
 
-#: Shares of the fine-tuning kept when a router trained on stored missions is blended back towards
-#: its start weights, largest first (1: the fine-tuned router itself).
+#: Shares of the fine-tuning kept when a version trained on stored missions is blended back towards
+#: its start weights, largest first (1: the fine-tuned network itself).
 BLEND_SHARES = (1.0, 0.75, 0.5, 0.375, 0.25, 0.125)
 
 
-def _blend_back(weights: Path, start: Path, config, tolerance: float) -> None:
-    """Replace ``weights`` (fine-tuned from ``start`` on stored missions) by the largest blend
-    ``start + share * (weights - start)`` of :data:`BLEND_SHARES` that scores within ``tolerance`` of
-    ``start`` on the fixed synthetic set (weight-space ensembling, WiSE-FT: fine-tuning on a new
-    distribution forgets the old one; the blend keeps most of the gain and the old score). The smallest
-    share when none does. The held-out missions are not looked at; the share goes into the manifest."""
+def _blend_back(weights: Path, start: Path, synthetic_score: Callable[[Path], float], tolerance: float,
+                kind: str) -> None:  # fmt: skip
+    """Replace ``weights`` (a ``kind`` network, router or allocator, fine-tuned from ``start`` on stored
+    missions) by the largest blend ``start + share * (weights - start)`` of :data:`BLEND_SHARES` that scores
+    within ``tolerance`` of ``start`` on the fixed synthetic set (``synthetic_score``; weight-space
+    ensembling, WiSE-FT: fine-tuning on a new distribution forgets the old one; the blend keeps most of
+    the gain and the old score). The smallest share when none does. The held-out missions are not looked
+    at; the share goes into the manifest, the unblended file stays as ``<name>.tuned.pt``."""
     import json
 
+    from models.neural.allocator import load_allocator_weights, save_allocator_weights
     from models.neural.checkpoint import blend_weights, manifest_path
 
-    floor = score_weights(start, config)
+    files = (load_allocator_weights, save_allocator_weights) if kind == "allocator" else (None, None)
+    floor = synthetic_score(start)
     floor -= tolerance * abs(floor)
     trained = weights.with_name(weights.stem + ".tuned.pt")
     weights.replace(trained)
     for share in BLEND_SHARES:
-        blend_weights(start, trained, share, weights)
-        synthetic = score_weights(weights, config)
+        blend_weights(start, trained, share, weights, *files)
+        synthetic = synthetic_score(weights)
         if synthetic >= floor:
             break
     manifest = manifest_path(weights)
     record = json.loads(manifest.read_text())
     record["blend"] = {"share": share, "start": str(start), "start_sha256": crud.file_sha256(start),
                        "synthetic_score": synthetic, "synthetic_floor": floor}  # fmt: skip
-    record["sha256"] = crud.file_sha256(weights)
+    digest = crud.file_sha256(weights)
+    if isinstance(record.get("sha256"), dict):  # a C-ACT export: sha256 by network
+        record["sha256"][kind] = digest
+    else:
+        record["sha256"] = digest
     manifest.write_text(json.dumps(record, indent=2) + "\n")
-    log.info("router blended back to %.3f of its fine-tuning (synthetic %.4f, floor %.4f)", share, synthetic, floor)
+    log.info("%s blended back to %.3f of its fine-tuning (synthetic %.4f, floor %.4f)", kind, share, synthetic, floor)
+
+
+def _stored(worker, ids: list[str]):
+    """The stored missions ``ids`` as (index, request, routes), read ``_MISSIONS_PER_READ`` at a time."""
+    for first in range(0, len(ids), _MISSIONS_PER_READ):
+        with worker.sessions() as session:
+            stored = crud.stored_plans(session, ids[first : first + _MISSIONS_PER_READ])
+        yield from ((first + i, request, routes) for i, (request, routes) in enumerate(stored))
 
 
 def _router_pool(worker, options: dict, out_dir: Path) -> Path:
@@ -248,16 +265,28 @@ def _router_pool(worker, options: dict, out_dir: Path) -> Path:
         return path
     subs: list = []
     ids = options["train_ids"]
-    for first in range(0, len(ids), _MISSIONS_PER_READ):
-        with worker.sessions() as session:
-            stored = crud.stored_plans(session, ids[first : first + _MISSIONS_PER_READ])
-        for index, (request, routes) in enumerate(stored, start=first):
-            rng = np.random.default_rng([worker.settings.seed, index])
-            subs += mission_subproblems(mission_instance(request), stored_routes(request, routes), PoolConfig(), rng)
+    for index, request, routes in _stored(worker, ids):
+        rng = np.random.default_rng([worker.settings.seed, index])
+        subs += mission_subproblems(mission_instance(request), stored_routes(request, routes), PoolConfig(), rng)
     if not subs:
         raise ValueError("the run's stored missions give no sub-problem (no UAV flies a route in their plans)")
     log.info("training run pool: %d sub-problems from %d missions", len(subs), len(ids))
     return save_pool(path, subs)
+
+
+def _allocator_pool(worker, options: dict, out_dir: Path) -> Path:
+    """The run's training missions as the allocator meets them in service (``out_dir/missions.npz``, in
+    the planning frame; built once, so a resumed run reads the same file)."""
+    from models.neural.mission_pool import save_missions
+
+    from .planning import mission_instance
+
+    path = out_dir / "missions.npz"
+    if path.is_file():
+        return path
+    missions = [mission_instance(request) for _, request, _ in _stored(worker, options["train_ids"])]
+    log.info("training run pool: %d missions", len(missions))
+    return save_missions(path, missions)
 
 
 def _holdout(worker, options: dict, planner: str, files: Callable[[Path], dict]) -> _Holdout | None:
@@ -286,15 +315,18 @@ def _holdout(worker, options: dict, planner: str, files: Callable[[Path], dict])
 
 def _train_allocator(worker, run_id: int, options: dict, out_dir: Path, watch: _Watch) -> _Trained:
     """C-ACT (Phases 0, II and III) from the run's pinned router, fine-tuning the active allocator (``from``:
-    active); the best checkpoint's allocator becomes ``allocator-run<id>.pt`` (its Phase III router kept
-    beside it), scored with the router missions plan with: the active router version's, the run's own
-    where none is active; with stored missions also on the held-out ones with ``greedy+trans``."""
+    active) on the run's data (a ``mission_share`` of each step's missions from the stored ones, as
+    :func:`_allocator_pool` writes them); the best checkpoint's allocator (the latest, blended back
+    towards its start, when it learned on stored missions) becomes ``allocator-run<id>.pt`` (its Phase
+    III router kept beside it), scored with the router missions plan with: the active router version's,
+    the run's own where none is active; with stored missions also on the held-out ones with
+    ``greedy+trans``."""
     from models.neural.cact import export_cact, train_cact
     from models.neural.cact_config import load_cact_config
 
     settings = worker.settings
-    if _share(options) > 0:
-        raise ValueError("retraining the allocator on stored missions is not supported yet; use data 'synthetic'")
+    share = _share(options)
+    pool = _allocator_pool(worker, options, out_dir) if share > 0 else ""
     config = dataclasses.replace(
         cact_run_config(
             load_cact_config(settings.cact_config),
@@ -304,20 +336,31 @@ def _train_allocator(worker, run_id: int, options: dict, out_dir: Path, watch: _
             device=settings.device,
         ),
         init_allocator=options.get("init_weights") or "",
+        pool=str(pool),
+        pool_share=share,
     )
     result = _train_watched(watch, lambda stop: train_cact(config, out_dir, resume=True, progress=False, stop=stop))
     weights = settings.weights_dir / f"allocator-run{run_id}.pt"
     own_router = settings.weights_dir / f"allocator-run{run_id}.router.pt"
-    export_cact(out_dir, weights, own_router)
+    export_cact(out_dir, weights, own_router, "latest" if share > 0 else "best")
+
+    def router() -> Path:
+        active = _active(worker, "router")[1]
+        return active if active is not None and active.is_file() else own_router
+
+    if share > 0 and config.init_allocator:
+        serving = router()
+        _blend_back(weights, Path(config.init_allocator), lambda file: score_allocator(file, serving, config),
+                    settings.activation_tolerance, "allocator")  # fmt: skip
 
     def scoring(worker) -> tuple[str, Callable[[Path], float]]:
-        router = _active(worker, "router")[1]
-        if router is None or not router.is_file():
-            router = own_router
-        key = crud.allocator_validation_set_key(config.to_dict(), crud.file_sha256(router))
-        return key, lambda file: score_allocator(file, router, config)
+        serving = router()
+        key = crud.allocator_validation_set_key(config.to_dict(), crud.file_sha256(serving))
+        return key, lambda file: score_allocator(file, serving, config)
 
-    return _Trained("allocator", weights, _progress(result, options, watch), scoring)
+    holdout = _holdout(worker, options, "greedy+trans",
+                       lambda file: {"allocator_weights": file, "router_weights": router()})  # fmt: skip
+    return _Trained("allocator", weights, _progress(result, options, watch), scoring, holdout)
 
 
 def _progress(result, options: dict, watch: _Watch) -> dict:

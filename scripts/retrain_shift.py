@@ -1,4 +1,4 @@
-"""Issue 17's measurement: does a retrain on the operator's own missions improve the served router?
+"""Issue 17's measurement: does a retrain on the operator's own missions improve the served models?
 
 An operator whose missions are unlike the synthetic training data (300-450 light deliveries
 clustered in a city's districts, the depot at the edge of a 20 km area, two to four UAVs of large
@@ -10,6 +10,13 @@ Then ``POST /admin/retrain`` fine-tunes the active router on them (``--data``). 
 and their objectives compared (Wilcoxon signed-rank test). Run it as
 
     python -m scripts.retrain_shift --out out/retrain_shift --steps 300 --markdown docs/bench/retrain_shift.md
+
+With ``--model c-act`` it measures the allocator instead, on a shift where the allocation matters
+(``allocator_mission``: 120-220 heavy deliveries in 4-8 districts, the depot at the edge, five to
+eight UAVs of unlike capacities, where the synthetic allocator met three to six alike ones), scoring
+``greedy+trans`` with the active router before and after:
+
+    python -m scripts.retrain_shift --model c-act --out out/retrain_shift_cact --steps 300 --batch-size 24
 
 Everything runs in this process: the app on a SQLite file in ``--out`` (its embedded worker trains
 too), the shipped weights registered as the active version from a copy of ``weights/``.
@@ -30,9 +37,29 @@ ADMIN = "retrain-shift-admin"
 AREA = (8.40, 47.28, 0.265, 0.18)
 
 
+def allocator_mission(seed: int, index: int, planner: str | None = None, budget_s: float = 2.0) -> dict:
+    """Mission ``index`` of the allocator's shifted distribution as a POST /plan body (module docstring)."""
+    from models.generate import GeneratorConfig
+
+    rng = np.random.default_rng([seed, index])
+    config = GeneratorConfig(
+        distribution="clustered",
+        num_targets=int(rng.integers(120, 221)),
+        num_uavs=int(rng.integers(5, 9)),
+        depot=(0.02, float(rng.uniform(0.2, 0.8))),
+        num_clusters=int(rng.integers(4, 9)),
+        cluster_std=0.06,
+        demand=(0.05, 0.15),
+        prize=(0.2, 2.0),
+        capacity=(0.6, 3.0),
+        range=(1.4, 2.4),
+    )
+    return _body(config, rng, planner, budget_s)
+
+
 def operator_mission(seed: int, index: int, planner: str | None = None, budget_s: float = 2.0) -> dict:
     """Mission ``index`` of the operator's distribution as a POST /plan body (see the module docstring)."""
-    from models.generate import GeneratorConfig, generate
+    from models.generate import GeneratorConfig
 
     rng = np.random.default_rng([seed, index])
     config = GeneratorConfig(
@@ -47,6 +74,13 @@ def operator_mission(seed: int, index: int, planner: str | None = None, budget_s
         capacity=(3.0, 5.0),
         range=(2.0, 3.0),
     )
+    return _body(config, rng, planner, budget_s)
+
+
+def _body(config, rng: np.random.Generator, planner: str | None, budget_s: float) -> dict:
+    """The instance of ``config`` drawn from ``rng`` as a POST /plan body in the operator's area."""
+    from models.generate import generate
+
     instance = generate(config, rng)
     lon0, lat0, dlon, dlat = AREA
 
@@ -65,15 +99,22 @@ def operator_mission(seed: int, index: int, planner: str | None = None, budget_s
     return body | ({"planner": planner} if planner else {})
 
 
-def objectives(bodies: list[dict], router, budget_s: float) -> np.ndarray:
-    """The service's objective of each mission planned by ``kmeans+trans`` with router version ``router``."""
+#: Per model: the kind of its versions, the planner that serves it, the shifted distribution.
+MODELS = {
+    "router": ("router", "kmeans+trans", operator_mission),
+    "c-act": ("allocator", "greedy+trans", allocator_mission),
+}
+
+
+def objectives(bodies: list[dict], budget_s: float, router=None, allocator=None) -> np.ndarray:
+    """The service's objective of each mission planned (its planner) with versions ``router`` and ``allocator``."""
     from app.planning import plan_mission
     from app.schemas import MissionCreate
 
     out = []
     for body in bodies:
         result = plan_mission(MissionCreate.model_validate(body), time_budget_s=budget_s, overhead_s=0.3, seed=0,
-                              router=router, device="cpu")  # fmt: skip
+                              router=router, allocator=allocator, device="cpu")  # fmt: skip
         out.append(result.objective)
     return np.array(out)
 
@@ -87,6 +128,7 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--data", default="missions", choices=("missions", "mix"))
     parser.add_argument("--budget", type=float, default=2.0, help="time budget per mission, s (default 2)")
+    parser.add_argument("--model", default="router", choices=tuple(MODELS), help="model to retrain (router)")
     parser.add_argument("--markdown", type=Path, help="write the result table here")
     parser.add_argument("--store-only", action="store_true", help="store the missions, then stop")
     args = parser.parse_args()
@@ -105,15 +147,17 @@ def main() -> None:
     settings = Settings(database_url=f"sqlite:///{args.out / 'missions.db'}", weights_dir=weights, admin_token=ADMIN,
                         max_time_budget_s=10, device="cpu")  # fmt: skip
     auth = {"Authorization": f"Bearer {ADMIN}"}
-    eval_bodies = [operator_mission(2, i, budget_s=args.budget) for i in range(args.eval)]
+    kind, planner, make = MODELS[args.model]
+    eval_bodies = [make(2, i, planner, budget_s=args.budget) for i in range(args.eval)]
     with TestClient(create_app(settings)) as client:
         while client.get("/readyz").status_code != 200:
             time.sleep(0.2)
-        [before] = [v for v in client.get("/models").json()["data"] if v["active"] and v["kind"] == "router"]
+        active = {v["kind"]: v for v in client.get("/models").json()["data"] if v["active"]}
+        files = {k: VersionFile(v["id"], v["name"], weights / f"{v['name']}.pt") for k, v in active.items()}
         stored = client.get("/missions?limit=1").json()["count"]
         t0 = time.perf_counter()
         for i in range(stored, args.stored):  # resumable: missions already stored are not sent again
-            mission = client.post("/plan", json=operator_mission(1, i, budget_s=args.budget)).json()
+            mission = client.post("/plan", json=make(1, i, budget_s=args.budget)).json()
             while mission["status"] in ("queued", "running"):
                 time.sleep(0.1)
                 mission = client.get(f"/missions/{mission['id']}").json()
@@ -122,10 +166,9 @@ def main() -> None:
         print(f"{args.stored} missions stored ({time.perf_counter() - t0:.0f} s)", flush=True)
         if args.store_only:
             return
-        base = VersionFile(before["id"], before["name"], weights / f"{before['name']}.pt")
-        j_before = objectives([b | {"planner": "kmeans+trans"} for b in eval_bodies], base, args.budget)
+        j_before = objectives(eval_bodies, args.budget, files["router"], files.get("allocator"))
         print(f"before: mean J {j_before.mean():.4f} on {args.eval} unseen missions", flush=True)
-        body = {"steps": args.steps, "batch_size": args.batch_size, "data": args.data}
+        body = {"model": args.model, "steps": args.steps, "batch_size": args.batch_size, "data": args.data}
         run = client.post("/admin/retrain", json=body, headers=auth).json()
         t1 = time.perf_counter()
         while (run := client.get(f"/admin/training-runs/{run['id']}", headers=auth).json())["status"] in (
@@ -136,11 +179,12 @@ def main() -> None:
             print(f"run {run['id']}: {run['status']} {run['progress']}", flush=True)
         wall = time.perf_counter() - t1
         print(json.dumps(run, indent=1), flush=True)
-        [after] = [v for v in client.get("/models").json()["data"] if v["active"] and v["kind"] == "router"]
+        [after] = [v for v in client.get("/models").json()["data"] if v["active"] and v["kind"] == kind]
     if run["model_version_id"] is None:
         raise SystemExit(f"the run registered no version: {run['status']} {run['error']}")
-    version = VersionFile(run["model_version_id"], f"router-run{run['id']}", weights / f"router-run{run['id']}.pt")
-    j_after = objectives([b | {"planner": "kmeans+trans"} for b in eval_bodies], version, args.budget)
+    name = f"{kind}-run{run['id']}"
+    files[kind] = VersionFile(run["model_version_id"], name, weights / f"{name}.pt")
+    j_after = objectives(eval_bodies, args.budget, files["router"], files.get("allocator"))
     gain = j_after.mean() / j_before.mean() - 1
     p = wilcoxon(j_after, j_before).pvalue
     synthetic = run["val_reward"] / run["baseline_val_reward"] - 1
@@ -148,7 +192,7 @@ def main() -> None:
     ahead = int((j_after > j_before).sum())
     rows = [
         ("stored missions (training + held out)", f"{args.stored} ({args.stored - held} + {held})"),
-        ("retraining", f"{args.steps} steps x {args.batch_size}, data `{args.data}`, from the active router"),
+        ("retraining", f"{args.steps} steps x {args.batch_size}, data `{args.data}`, from the active {kind}"),
         ("retraining wall time (pool, training, scoring)", f"{wall / 60:.1f} min"),
         ("activated", f"{run['activated']} (active after: {after['name']})"),
         (
@@ -160,7 +204,7 @@ def main() -> None:
             f"{run['val_reward']:.4f} / {run['baseline_val_reward']:.4f} ({100 * synthetic:+.2f} %)",
         ),
         (
-            f"{args.eval} unseen missions, mean J before / after",
+            f"{args.eval} unseen missions, `{planner}` mean J before / after",
             f"{j_before.mean():.4f} / {j_after.mean():.4f} ({100 * gain:+.2f} %, Wilcoxon p = {p:.3g}, "
             f"{ahead}/{args.eval} ahead)",
         ),
@@ -169,7 +213,8 @@ def main() -> None:
     print(table)
     if args.markdown:
         command = (
-            f"python -m scripts.retrain_shift --out {args.out} --stored {args.stored} --eval {args.eval} "
+            f"python -m scripts.retrain_shift --model {args.model} --out {args.out} --stored {args.stored} "
+            f"--eval {args.eval} "
             f"--steps {args.steps} --batch-size {args.batch_size} --data {args.data} --budget {args.budget}"
         )
         args.markdown.write_text(f"Command: `{command} --markdown {args.markdown}`\n\n{table}")

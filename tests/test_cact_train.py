@@ -196,3 +196,33 @@ def test_fine_tuning_starts_from_the_given_allocator_and_checks_its_architecture
         train_cact(replace(config, init_allocator=str(tmp_path / "small.pt")), tmp_path / "bad", progress=False)
     with pytest.raises(FileNotFoundError, match="init_allocator weights not found"):
         train_cact(replace(config, init_allocator=str(tmp_path / "none.pt")), tmp_path / "bad", progress=False)
+
+
+def test_the_sampled_teacher_picks_an_allocation_at_least_as_good_as_the_greedy_one():
+    """teacher 'sampled': per mission the best of the greedy and 8 sampled allocations, routed greedily; replayed
+    under teacher forcing it gives that allocation, whose J is >= the greedy one's and the max over the samples."""
+    import numpy as np
+
+    from models.neural.alloc_env import build_candidate_batch
+    from models.neural.alloc_reward import routed_objectives
+    from models.neural.cact import CactTask, Teacher
+    from models.neural.decode import Greedy
+
+    config = replace(load_cact_config(SMOKE), teacher="sampled", teacher_samples=8, phase0_steps=1, batch_size=6,
+                     router_weights=str(CONFIGS.parent / "weights" / "router.pt"))  # fmt: skip
+    task = CactTask(config)
+    task.build(torch.device("cpu"), fresh=True)
+    rng = np.random.default_rng(5)
+    missions = task._missions(rng)
+    batch = build_candidate_batch(missions, capacity=config.candidate_slack, range_=config.candidate_slack)
+    actions = task.best_sampled_actions(missions, batch, rng)
+    with torch.no_grad():
+        replayed = AllocEnv(batch).labels(task.allocator(batch, Teacher(actions), True).state.actions)
+        greedy = AllocEnv(batch).labels(task.allocator(batch, Greedy(), True).state.actions)
+    best, _ = routed_objectives(missions, replayed, task.router)
+    base, _ = routed_objectives(missions, greedy, task.router)
+    assert np.all(best >= base - 1e-9) and np.any(best > base + 1e-9)
+    loss = -task.imitation_step(0)
+    assert np.isfinite(loss) and loss < 0
+    with pytest.raises(ValueError, match="teacher must be one of"):
+        replace(config, teacher="oracle")

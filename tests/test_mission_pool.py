@@ -1,4 +1,5 @@
-"""Router sub-problems built from planned missions (models/neural/mission_pool.py), and a POMO step on them."""
+"""Router sub-problems and allocator missions built from planned missions (models/neural/mission_pool.py),
+and a POMO step and a C-ACT step on them."""
 
 from __future__ import annotations
 
@@ -11,9 +12,13 @@ from models.generate import GeneratorConfig, generate
 from models.neural.mission_pool import (
     PoolConfig,
     allocation_subproblems,
+    load_missions,
     load_pool,
     mission_subproblems,
+    perturbed_mission,
     plan_allocation,
+    plan_labels,
+    save_missions,
     save_pool,
 )
 from models.planners import build_planner
@@ -27,7 +32,7 @@ def planned():
         distribution="clustered", num_targets=60, num_uavs=4, depot=(0.02, 0.5), capacity=(0.6, 1.0)
     )
     instance = generate(config, np.random.default_rng(7))
-    plan = build_planner("kmeans+ortools").solve(instance, 1.0, 0)
+    plan = build_planner("kmeans+ortools").solve(instance, 3.0, 0)  # generous: it must route under load too
     assert not violations(instance, plan) and sum(map(len, plan.routes)) > 0
     return instance, plan
 
@@ -151,3 +156,91 @@ def test_a_blend_of_two_routers_lies_between_them_parameter_by_parameter(tmp_pat
         blend_weights(start, other, 0.5, tmp_path / "x.pt")
     with pytest.raises(ValueError, match="share"):
         blend_weights(start, trained, 1.5, tmp_path / "x.pt")
+
+
+def test_missions_of_any_size_round_trip_through_their_file(tmp_path):
+    """save_missions / load_missions keep every array, N, K and the weights of missions of different sizes."""
+    missions = [
+        generate(GeneratorConfig(num_targets=n, num_uavs=k, depot=(0.1, 0.9)), np.random.default_rng(n))
+        for n, k in ((12, 2), (40, 5), (1, 1))
+    ]
+    missions[1] = missions[1].replace(alpha=0.02, beta=0.3)
+    back = load_missions(save_missions(tmp_path / "missions.npz", missions))
+    assert [(m.num_targets, m.num_uavs) for m in back] == [(12, 2), (40, 5), (1, 1)]
+    for a, b in zip(missions, back, strict=True):
+        for name in ("depot", "xy", "prize", "demand", "capacity", "range", "start", "end"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        assert (a.alpha, a.beta) == (b.alpha, b.beta)
+    sub = allocation_subproblems(missions[0], [np.arange(12)], PoolConfig(copies=0), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="not a mission file"):
+        load_missions(save_pool(tmp_path / "pool.npz", sub))
+    with pytest.raises(ValueError, match="at least one"):
+        save_missions(tmp_path / "none.npz", [])
+
+
+def test_a_perturbed_mission_keeps_its_fleet_bases_and_some_targets_within_bounds(planned):
+    """A copy keeps a non-empty subset of the targets (prizes and demands unchanged), jittered by about 1 %
+    of the extent, the bases as they are, and each UAV's capacity and range within +-10 %."""
+    instance, _ = planned
+    config = PoolConfig()
+    for seed in range(20):
+        copy = perturbed_mission(instance, config, np.random.default_rng(seed))
+        assert 1 <= copy.num_targets <= instance.num_targets and copy.num_uavs == instance.num_uavs
+        assert set(np.round(copy.prize, 12)) <= set(np.round(instance.prize, 12))
+        assert np.all(np.abs(copy.capacity / instance.capacity - 1) <= config.scale + 1e-12)
+        assert np.all(np.abs(copy.range / instance.range - 1) <= config.scale + 1e-12)
+        np.testing.assert_array_equal(copy.start, instance.start)
+        np.testing.assert_array_equal(copy.end, instance.end)
+        nearest = np.abs(copy.xy[:, None, :] - instance.xy[None, :, :]).max(axis=2).min(axis=1)
+        assert nearest.max() < 0.1  # 1 % jitter of a unit extent: no copied target moved far
+    one = perturbed_mission(instance, config, np.random.default_rng(3))
+    again = perturbed_mission(instance, config, np.random.default_rng(3))
+    np.testing.assert_array_equal(one.xy, again.xy)
+
+
+def test_plan_labels_name_the_uav_of_each_served_target(planned):
+    instance, plan = planned
+    labels = plan_labels(instance, plan.routes)
+    for k, route in enumerate(plan.routes):
+        assert set(np.flatnonzero(labels == k)) == set(route)
+    assert (labels == -1).sum() == instance.num_targets - sum(map(len, plan.routes))
+
+
+def test_a_cact_step_draws_its_share_of_missions_from_the_pool(planned, tmp_path):
+    """With pool_share 1 every mission of a C-ACT step is a perturbed copy of a pool mission (its fleet);
+    with 0.5 about half are; the step trains (finite reward)."""
+    import torch
+
+    from models.neural.cact import CactTask
+    from models.neural.cact_config import load_cact_config
+
+    instance, _ = planned
+    pool = save_missions(tmp_path / "missions.npz", [instance])
+    base = dataclasses.replace(load_cact_config("configs/cact_smoke.json"), num_threads=1, batch_size=8)
+    for share, low, high in ((1.0, 8, 8), (0.5, 1, 7)):
+        task = CactTask(dataclasses.replace(base, pool=str(pool), pool_share=share))
+        task.build(torch.device("cpu"), fresh=True)
+        missions = task._missions(np.random.default_rng(1))
+        # the smoke config's own missions have 2-3 UAVs, the pool's 4
+        from_pool = sum(m.num_uavs == 4 and np.array_equal(m.start, instance.start) for m in missions)
+        assert len(missions) == 8 and low <= from_pool <= high
+    assert np.isfinite(task.step(0, 0, 1))
+    with pytest.raises(ValueError, match="needs a pool"):
+        dataclasses.replace(base, pool_share=0.5)
+
+
+def test_a_blend_of_two_allocators_is_written_as_an_allocator(tmp_path):
+    """blend_weights with the allocator's load and save: halfway between two allocators, read back as one."""
+    import torch
+
+    from models.neural.allocator import AllocatorPolicy, load_allocator_weights, save_allocator_weights
+    from models.neural.checkpoint import blend_weights
+    from models.neural.config import PolicyConfig
+
+    config = PolicyConfig(d_model=16, num_layers=1, num_heads=2, d_ff=32)
+    torch.manual_seed(0)
+    files = [save_allocator_weights(AllocatorPolicy(config), tmp_path / f"{n}.pt") for n in ("start", "trained")]
+    ends = [load_allocator_weights(f).state_dict() for f in files]
+    out = blend_weights(*files, 0.5, tmp_path / "blend.pt", load_allocator_weights, save_allocator_weights)
+    for key, value in load_allocator_weights(out).state_dict().items():
+        torch.testing.assert_close(value, (ends[0][key] + ends[1][key]) / 2)

@@ -321,3 +321,54 @@ def test_retrain_options_are_checked():
     with pytest.raises(ValidationError):
         RetrainCreate.model_validate({"mission_share": False})
     assert RetrainCreate.model_validate({}).start == "active"
+
+
+@pytest.mark.parametrize(("synthetic_drop", "holdout_gain", "activated"), [(0.001, 0.5, True), (0.02, 0.5, False)])
+def test_an_allocator_retrains_on_the_stored_missions(
+    fresh_database_url, tmp_path, monkeypatch, synthetic_drop, holdout_gain, activated
+):
+    """C-ACT on ``missions``: the run's missions file holds its training missions as planned (never the
+    held-out ones), the new allocator is blended back towards the active one and scored on the held-out
+    missions with ``greedy+trans``; with crafted scores it is activated only by the rule (held-out at least
+    as good, the fixed synthetic set within the tolerance)."""
+    from models.neural.mission_pool import load_missions
+
+    settings = make_settings(fresh_database_url, tmp_path, holdout_missions=2, activation_tolerance=0.005)
+    with TestClient(create_app(settings)) as client:
+        wait_ready(client)
+        ids = store_missions(client, 5)
+        body = {"model": "c-act", "steps": 2, "batch_size": 2, "data": "missions"}
+        first = wait_run(client, client.post("/admin/retrain", json=body, headers=AUTH).json()["id"])
+        assert first["status"] == "done", first["error"]
+        assert first["holdout_missions"] == 2 and first["activated"] is True  # no allocator was active
+        assert first["holdout_objective"] is not None and first["baseline_holdout_objective"] is None
+        with client.app.state.sessions() as session:
+            options = crud.get_training_run(session, first["id"]).config
+            train = crud.stored_plans(session, options["train_ids"])
+        pool = load_missions(tmp_path / "runs" / f"run-{first['id']}" / "missions.npz")
+        assert set(options["holdout_ids"]) == set(ids[3:]) and len(pool) == 3
+        for mission, (request, _) in zip(pool, train, strict=True):
+            np.testing.assert_allclose(mission.xy, mission_instance(request).xy)
+        planners: list[str] = []
+        newest = f"allocator-run{first['id'] + 1}.pt"
+        real_holdout = training._holdout
+
+        def score_allocator(weights, router, config):
+            return 10.0 - (10.0 * synthetic_drop if Path(weights).name == newest else 0.0)
+
+        def holdout(worker, options, planner, files):
+            planners.append(planner)
+            assert real_holdout(worker, options, planner, files).missions == 2
+            return training._Holdout(2, lambda f: 5.0 + (holdout_gain if Path(f).name == newest else 0.0))
+
+        monkeypatch.setattr(training, "score_allocator", score_allocator)
+        monkeypatch.setattr(training, "_holdout", holdout)
+        done = wait_run(client, client.post("/admin/retrain", json=body, headers=AUTH).json()["id"])
+    assert done["status"] == "done", done["error"]
+    assert planners == ["greedy+trans"]
+    assert (done["holdout_objective"], done["baseline_holdout_objective"]) == (pytest.approx(5.0 + holdout_gain), 5.0)
+    assert done["activated"] is activated
+    manifest = json.loads((tmp_path / f"allocator-run{done['id']}.manifest.json").read_text())
+    assert Path(manifest["blend"]["start"]).name == f"allocator-run{first['id']}.pt"
+    assert manifest["blend"]["share"] == (0.125 if synthetic_drop > 0.005 else 1.0)
+    assert manifest["sha256"]["allocator"] == crud.file_sha256(tmp_path / f"allocator-run{done['id']}.pt")

@@ -10,7 +10,10 @@ exported weights are ``config.router_weights``. Then, per step s (its
   the frozen router routes it (POMO-8), and a target's label is the UAV whose
   route serves it, else the virtual agent; with ``teacher = "insertion"`` the
   labels are the environment's own cheapest-insertion policy
-  (:func:`.alloc_env.insertion_actions`). The allocator is driven through the environment
+  (:func:`.alloc_env.insertion_actions`); with ``teacher = "sampled"`` the allocator's own
+  best allocation (self-imitation: the best by J of its greedy one and ``teacher_samples``
+  sampled ones, routed greedily; :meth:`CactTask.best_sampled_actions`), which improves a
+  trained allocator with far less variance than REINFORCE. The allocator is driven through the environment
   along those labels (teacher forcing; where the mask forbids a label the
   virtual agent stands in) and minimises the cross-entropy of the labels.
   REINFORCE alone (Phase II) learns slowly from a random start; this gives it
@@ -30,8 +33,11 @@ exported weights are ``config.router_weights``. Then, per step s (its
   one POMO step (Eq. (34)) of the router on sub-problems built from that
   step's sampled allocations (line 35).
 
-Data and sampling of step s come from the seed ``[seed, s]`` (``[seed, s,
-rank]`` for process ``rank`` of a data-parallel run), so a resumed run
+A step's missions are drawn from ``config.data``; with a ``pool`` (an operator's stored
+missions, :func:`.mission_pool.save_missions`) a ``pool_share`` of them are perturbed copies of
+pool missions instead (:func:`.mission_pool.perturbed_mission`). Data and sampling of step s
+come from the seed ``[seed, s]`` (``[seed, s, rank]`` for process ``rank`` of a data-parallel
+run), so a resumed run
 repeats. The run itself (resume, validation, checkpoints, log, torchrun) is
 :func:`.training.loop.run`'s: under torchrun the allocator and the router are
 both data-parallel, process 0 validates and tells the others when the baseline
@@ -56,6 +62,7 @@ from .checkpoint import Checkpoint, load_weights, save_weights
 from .config import PolicyConfig
 from .decode import Greedy, Sampling
 from .features import Subproblem
+from .mission_pool import PoolConfig, load_missions, perturbed_mission, plan_labels
 from .policy import RoutingPolicy
 from .train import pomo_step
 from .training.loop import RunResult, TaskBase, distributed, run
@@ -109,13 +116,7 @@ def teacher_labels(missions: list[Instance], router: RoutingPolicy, rng: np.rand
     allocator = KMeansAllocator()
     candidates = [allocator.allocate(m, rng) for m in missions]
     _, plans = routed_objectives(missions, candidates, router, pomo=True)
-    labels = []
-    for mission, plan in zip(missions, plans, strict=True):
-        label = np.full(mission.num_targets, -1, dtype=np.int64)
-        for k, route in enumerate(plan):
-            label[list(route)] = k
-        labels.append(label)
-    return labels
+    return [plan_labels(mission, plan) for mission, plan in zip(missions, plans, strict=True)]
 
 
 @torch.inference_mode()
@@ -174,6 +175,8 @@ class CactTask(TaskBase):
             "allocator": torch.optim.Adam(self.allocator.parameters(), lr=config.lr),
             "router": torch.optim.Adam(self.router.parameters(), lr=config.router_lr),
         }
+        # the operator's missions, read once
+        self.pool: list[Instance] = load_missions(config.pool) if config.pool_share > 0 else []
 
     def _networks(self) -> dict:
         return {"allocator": self.allocator, "baseline": self.baseline, "router": self.router}
@@ -221,7 +224,13 @@ class CactTask(TaskBase):
         return reward
 
     def _missions(self, rng: np.random.Generator) -> list[Instance]:
-        return [self.config.data.draw(rng) for _ in range(self.config.batch_size)]
+        """A step's ``batch_size`` missions: ``pool_share`` of them (binomially) perturbed copies of
+        pool missions, the rest drawn from ``data``."""
+        config = self.config
+        from_pool = int(rng.binomial(config.batch_size, config.pool_share)) if self.pool else 0
+        picked = rng.integers(len(self.pool), size=from_pool) if from_pool else np.zeros(0, dtype=np.int64)
+        missions = [perturbed_mission(self.pool[i], PoolConfig(), rng) for i in picked]
+        return missions + [config.data.draw(rng) for _ in range(config.batch_size - from_pool)]
 
     def imitation_step(self, step: int, rank: int = -1) -> float:
         """One Phase 0 step: cross-entropy of the teacher's labels under teacher forcing; returns the mean loss.
@@ -235,6 +244,8 @@ class CactTask(TaskBase):
         batch = build_candidate_batch(missions, capacity=slack, range_=slack).to(device)
         if config.teacher == "insertion":
             actions = insertion_actions(batch, config.virtual_agent)
+        elif config.teacher == "sampled":
+            actions = self.best_sampled_actions(missions, batch, rng)
         else:
             with torch.no_grad():
                 labels = teacher_labels(missions, self.router, rng)
@@ -248,6 +259,26 @@ class CactTask(TaskBase):
         loss = -(forced.log_prob / batch.num_steps.clamp(min=1).to(device)).mean()
         gradient_step(self.optimizers["allocator"], loss, self.allocator.parameters(), config.max_grad_norm)
         return float(loss.detach())
+
+    @torch.no_grad()
+    def best_sampled_actions(self, missions: list[Instance], batch, rng: np.random.Generator) -> torch.Tensor:
+        """The ``sampled`` teacher's actions (# [batch, N_max]): per mission the best by J of the allocator's
+        greedy allocation and ``teacher_samples`` sampled ones, each routed greedily by the router."""
+        config, count = self.config, self.config.teacher_samples
+        slack = config.candidate_slack
+        repeated = [mission for mission in missions for _ in range(count)]
+        many = build_candidate_batch(repeated, capacity=slack, range_=slack).to(self.device)
+        generator = torch.Generator(self.device).manual_seed(int(rng.integers(2**62)))
+        sampled = self.allocator(many, Sampling(generator), config.virtual_agent).state.actions
+        greedy = self.allocator(batch, Greedy(), config.virtual_agent).state.actions
+        labels = AllocEnv(many).labels(sampled) + AllocEnv(batch).labels(greedy)
+        values, _ = routed_objectives(repeated + missions, labels, self.router)
+        size = len(missions)
+        scores = np.concatenate([values[: size * count].reshape(size, count), values[size * count :, None]], axis=1)
+        best = scores.argmax(axis=1)  # == count: the greedy allocation itself
+        rows = torch.as_tensor(np.arange(size) * count + np.minimum(best, count - 1), device=self.device)
+        keep = torch.as_tensor(best == count, device=self.device)[:, None]
+        return torch.where(keep, greedy, sampled[rows])
 
     def allocator_step(self, step: int, rank: int = -1) -> tuple[float, list[Subproblem]]:
         """Algorithm 1 lines 16-28 (or line 33 in Phase III); returns mean R and the sampled sub-problems.

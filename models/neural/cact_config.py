@@ -19,12 +19,12 @@ import numpy as np
 
 from ..generate import GeneratorConfig, TargetDistribution, generate
 from ..problem import Instance
-from .config import PolicyConfig, TrainConfig, require_positive
+from .config import PolicyConfig, TrainConfig, require_pool, require_positive
 
 __all__ = ["TEACHERS", "CactTrainConfig", "MissionConfig", "Phase", "load_cact_config"]
 
 #: Phase 0 teachers (:meth:`.cact.CactTask.imitation_step`).
-TEACHERS = ("kmeans", "insertion")
+TEACHERS = ("kmeans", "insertion", "sampled")
 
 
 @dataclass(frozen=True)
@@ -92,12 +92,18 @@ class CactTrainConfig(TrainConfig):
         Allocate under the learned planners' candidate slack (capacities and ranges times the
         mission's capacity pressure when above 1, :func:`.alloc_env.build_candidate_batch`),
         in training and validation: train as ``greedy+trans`` and ``mcts+trans`` allocate.
-    teacher
-        Phase 0's teacher: ``kmeans`` (K-Means candidates kept where the router serves them)
-        or ``insertion`` (the environment's cheapest-insertion policy).
+    teacher, teacher_samples
+        Phase 0's teacher: ``kmeans`` (K-Means candidates kept where the router serves them),
+        ``insertion`` (the environment's cheapest-insertion policy) or ``sampled`` (the best of
+        the allocator's greedy allocation and ``teacher_samples`` sampled ones, self-imitation).
     init_allocator
         Start the allocator (and its baseline) from these weights instead of the seed's
         random ones (fine-tuning; ``""``: from scratch). Its architecture must match ``allocator``.
+    pool, pool_share
+        Whole missions (an ``.npz`` of :func:`~.mission_pool.save_missions`, an operator's stored
+        missions) and the share of each step's missions drawn from them (each a
+        :func:`~.mission_pool.perturbed_mission` copy of a uniformly drawn one); the rest come from
+        ``data``. Validation stays on ``data``.
 
     The optimiser, schedule, seed and device fields are :class:`~.config.TrainConfig`'s
     (here validation scores 64 missions, greedy allocation at lambda = 1, every 50 steps).
@@ -121,11 +127,15 @@ class CactTrainConfig(TrainConfig):
     router_lr: float = 1e-5
     candidate_slack: bool = False
     teacher: str = "kmeans"
+    teacher_samples: int = 16
     init_allocator: str = ""
+    pool: str = ""
+    pool_share: float = 0.0
 
     def __post_init__(self) -> None:
-        require_positive(self, ("batch_size", "router_batch_size"))
+        require_positive(self, ("batch_size", "router_batch_size", "teacher_samples"))
         super().__post_init__()
+        require_pool(self)
         if min(self.phase0_steps, self.phase2_steps, self.phase3_steps) < 0 or self.steps < 1:
             raise ValueError("phase0_steps, phase2_steps and phase3_steps must be >= 0 and not all 0.")
         if not self.router_lr > 0:

@@ -11,6 +11,7 @@ module; nothing here imports the trainers.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,24 +91,35 @@ def load_weights(path: str | Path, device: torch.device | str = "cpu") -> Routin
     return load_policy_file(path, RoutingPolicy, WEIGHTS_FORMAT, "a router", device)
 
 
-def blend_weights(start: str | Path, trained: str | Path, share: float, out: str | Path) -> Path:
-    """Write to ``out`` the router ``start + share * (trained - start)``, parameter by parameter.
+def blend_weights(
+    start: str | Path,
+    trained: str | Path,
+    share: float,
+    out: str | Path,
+    load: Callable[..., torch.nn.Module] | None = None,
+    save: Callable[..., Path] | None = None,
+) -> Path:
+    """Write to ``out`` the network ``start + share * (trained - start)``, parameter by parameter.
 
     Weight-space ensembling of a fine-tuned model with the one it started from (WiSE-FT,
-    Wortsman et al., CVPR 2022): ``share`` 1 is the fine-tuned router, 0 the start; in between it
+    Wortsman et al., CVPR 2022): ``share`` 1 is the fine-tuned network, 0 the start; in between it
     keeps much of the fine-tuning's gain on the new data and much of the start's score on the old.
-    Both files must hold the same architecture.
+    Both files must hold the same architecture. ``load`` and ``save`` read and write the files
+    (default: a router's, :func:`load_weights` and :func:`save_weights`; an allocator's are
+    :func:`.allocator.load_allocator_weights` and :func:`.allocator.save_allocator_weights`).
     """
     if not 0.0 <= share <= 1.0:
         raise ValueError("share must lie in [0, 1].")
-    base, tuned = load_weights(start), load_weights(trained)
+    read: Callable[..., torch.nn.Module] = load or load_weights
+    write: Callable[..., Path] = save or save_weights
+    base, tuned = read(start), read(trained)
     if base.config != tuned.config:
         raise ValueError(f"{start} and {trained} hold different architectures.")
     ends = base.state_dict(), tuned.state_dict()
     base.load_state_dict(
         {key: a + share * (ends[1][key] - a) if a.is_floating_point() else a for key, a in ends[0].items()}
     )
-    return save_weights(base, out)
+    return write(base, out)
 
 
 def manifest_path(weights: str | Path) -> Path:

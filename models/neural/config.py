@@ -324,10 +324,15 @@ class RouterTrainConfig(TrainConfig):
             raise ValueError("phase 'supervised' needs teacher_data (a folder of `uavplan teacher`).")
         if self.teacher_size < 0:
             raise ValueError("teacher_size must be >= 0.")
-        if not 0.0 <= self.pool_share <= 1.0:
-            raise ValueError("pool_share must lie in [0, 1].")
-        if self.pool_share > 0 and not self.pool:
-            raise ValueError("pool_share > 0 needs a pool (an .npz of models.neural.mission_pool).")
+        require_pool(self)
+
+
+def require_pool(config) -> None:
+    """``config.pool_share`` lies in [0, 1] and, when above 0, ``config.pool`` names a file."""
+    if not 0.0 <= config.pool_share <= 1.0:
+        raise ValueError("pool_share must lie in [0, 1].")
+    if config.pool_share > 0 and not config.pool:
+        raise ValueError("pool_share > 0 needs a pool (an .npz of models.neural.mission_pool).")
 
 
 def build_nested(cls, raw: dict, parts: dict):

@@ -22,6 +22,12 @@ A pool is stored as one ``.npz`` in the teacher data set's row layout
 route, else empty) and read back with :func:`load_pool`. Everything is drawn from the
 ``numpy.random.Generator`` passed in, so a seed fixes the pool.
 
+The allocator learns on whole missions instead (C-ACT's mission draw, :class:`.cact_config.CactTrainConfig`
+``pool``): :func:`save_missions` writes the stored missions as they are planned, :func:`load_missions`
+reads them back, and :func:`perturbed_mission` draws a copy of one (targets dropped, coordinates
+jittered, each UAV's capacity and range scaled) as a training mission; :func:`plan_labels` gives
+each target's UAV in a plan.
+
 No torch here: the service builds a pool before the training process starts.
 """
 
@@ -30,6 +36,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -37,10 +44,22 @@ from ..problem import Instance
 from .features import Subproblem
 from .teacher import TeacherSet, subproblem_arrays
 
-__all__ = ["PoolConfig", "allocation_subproblems", "load_pool", "mission_subproblems", "save_pool"]
+__all__ = [
+    "PoolConfig",
+    "allocation_subproblems",
+    "load_missions",
+    "load_pool",
+    "mission_subproblems",
+    "perturbed_mission",
+    "plan_labels",
+    "save_missions",
+    "save_pool",
+]
 
 #: Version tag of a pool file.
 POOL_FORMAT = "uavplan-router-pool-v1"
+#: Version tag of a file of whole missions (the allocator's pool).
+MISSIONS_FORMAT = "uavplan-missions-v1"
 
 
 @dataclass(frozen=True)
@@ -201,3 +220,92 @@ def load_pool(path: str | Path) -> list[Subproblem]:
         arrays = {key: data[key] for key in data.files if key != "format"}
     pool = TeacherSet(arrays, {})
     return [pool.subproblem(row) for row in range(len(pool))]
+
+
+def perturbed_mission(instance: Instance, config: PoolConfig, rng: np.random.Generator) -> Instance:
+    """A training copy of a whole mission: a share ~ U(0, ``config.drop``) of its targets dropped
+    (one kept at least), coordinates jittered by ``config.jitter`` of its extent, and each UAV's
+    capacity and range multiplied by ~ U(1 -/+ ``config.scale``). Bases, prizes and demands stay."""
+    n = instance.num_targets
+    keep = rng.random(n) >= rng.uniform(0.0, config.drop)
+    if n and not keep.any():
+        keep[rng.integers(n)] = True
+    points = np.concatenate([instance.xy, instance.start, instance.end])
+    extent = float(np.ptp(points, axis=0).max()) or 1.0
+    xy = instance.xy[keep] + rng.normal(0.0, config.jitter * extent, size=(int(keep.sum()), 2))
+    k = instance.num_uavs
+    return Instance(
+        depot=instance.depot,
+        xy=xy,
+        prize=instance.prize[keep],
+        demand=instance.demand[keep],
+        capacity=instance.capacity * rng.uniform(1 - config.scale, 1 + config.scale, size=k),
+        range=instance.range * rng.uniform(1 - config.scale, 1 + config.scale, size=k),
+        start=instance.start,
+        end=instance.end,
+        alpha=instance.alpha,
+        beta=instance.beta,
+        name=instance.name,
+    )
+
+
+def plan_labels(instance: Instance, routes: Sequence[Sequence[int]]) -> np.ndarray:
+    """Each target's UAV in a plan's ``routes`` (target indices per UAV), -1 where no route serves it."""
+    labels = np.full(instance.num_targets, -1, dtype=np.int64)
+    for k, route in enumerate(routes):
+        labels[np.asarray(route, dtype=np.int64)] = k
+    return labels
+
+
+def save_missions(path: str | Path, missions: Sequence[Instance]) -> Path:
+    """Write whole missions (straight-line metric; N and K may differ) to ``path`` (an ``.npz``):
+    targets and UAVs concatenated, with each mission's counts."""
+    if not missions:
+        raise ValueError("a mission file needs at least one mission.")
+    cat = np.concatenate
+    arrays: dict[str, Any] = {
+        "num_targets": np.array([m.num_targets for m in missions], dtype=np.int64),
+        "num_uavs": np.array([m.num_uavs for m in missions], dtype=np.int64),
+        "depot": np.stack([m.depot for m in missions]),
+        "weights": np.array([[m.alpha, m.beta] for m in missions]),
+        "xy": cat([m.xy for m in missions]),
+        "prize": cat([m.prize for m in missions]),
+        "demand": cat([m.demand for m in missions]),
+        "capacity": cat([m.capacity for m in missions]),
+        "range": cat([m.range for m in missions]),
+        "start": cat([m.start for m in missions]),
+        "end": cat([m.end for m in missions]),
+    }
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, format=np.array(MISSIONS_FORMAT), **arrays)
+    tmp.replace(path)
+    return path
+
+
+def load_missions(path: str | Path) -> list[Instance]:
+    """The missions of a file written by :func:`save_missions`."""
+    with np.load(Path(path)) as data:
+        if "format" not in data or str(data["format"]) != MISSIONS_FORMAT:
+            raise ValueError(f"{path}: not a mission file ({MISSIONS_FORMAT}).")
+        a = {key: data[key] for key in data.files}
+    n_end, k_end = np.cumsum(a["num_targets"]), np.cumsum(a["num_uavs"])
+    out = []
+    for i, (n, k) in enumerate(zip(a["num_targets"], a["num_uavs"], strict=True)):
+        t, u = slice(n_end[i] - n, n_end[i]), slice(k_end[i] - k, k_end[i])
+        out.append(
+            Instance(
+                depot=a["depot"][i],
+                xy=a["xy"][t],
+                prize=a["prize"][t],
+                demand=a["demand"][t],
+                capacity=a["capacity"][u],
+                range=a["range"][u],
+                start=a["start"][u],
+                end=a["end"][u],
+                alpha=float(a["weights"][i, 0]),
+                beta=float(a["weights"][i, 1]),
+            )
+        )
+    return out

@@ -62,17 +62,6 @@ def retrain(body: RetrainCreate, session: SessionDep, settings: SettingsDep, res
                 }
             ]
         )
-    if body.data != "synthetic" and body.model == "c-act":
-        raise RequestValidationError(
-            [
-                {
-                    "type": "value_error",
-                    "loc": ("body", "data"),
-                    "msg": "the allocator (c-act) retrains on synthetic data only for now",
-                    "input": body.data,
-                }
-            ]
-        )
     run = crud.create_training_run(session, body.model, body.model_dump(mode="json"))
     response.headers["Location"] = f"/admin/training-runs/{run.id}"
     return TrainingRunPublic.model_validate(run, from_attributes=True)
