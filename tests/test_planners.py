@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from models.generate import GeneratorConfig, generate_set
+from models.generate import GeneratorConfig, generate, generate_set
 from models.planners import get_planner, planner_names
 from models.planners.allocation import KMeansAllocator, RandomAllocator
 from models.planners.alns_router import ALNSRouter
@@ -136,3 +136,27 @@ def test_planner_options_set_dataclass_fields_and_label_the_planner():
 def test_bad_planner_options_are_named(spec, message):
     with pytest.raises(ValueError, match=message):
         get_planner(spec)
+
+
+@pytest.mark.parametrize("spec", ["kmeans+trans:polish=0.5", "greedy+trans:polish=0.5", "mcts+trans:polish=0.3",
+                                  "kmeans+ortools:polish=0.4"])  # fmt: skip
+def test_polishing_keeps_a_plan_feasible_and_no_worse_than_the_planners_own(spec):
+    """``polish``: the planner's own plan in the rest of the limit, then models.polish; feasible, labelled with
+    the whole name and, for the deterministic network planners, at least as good as without it."""
+    inst = generate(GeneratorConfig(num_targets=40, num_uavs=3), np.random.default_rng(11))
+    polished = get_planner(spec).solve(inst, 2.0, 0)
+    assert not violations(inst, polished) and polished.planner == spec
+    own = get_planner(spec.partition(":")[0]).solve(inst, 2.0, 0)
+    if spec.startswith(("kmeans+trans", "greedy+trans")):  # deterministic networks: the very plan polished
+        assert evaluate(inst, polished).objective >= evaluate(inst, own).objective - 1e-9
+
+
+def test_allocate_then_route_takes_its_own_and_its_routers_options():
+    """``kmeans+trans:samples=16:polish=0.2``: samples is the router's, polish the planner's; both are checked."""
+    planner = get_planner("kmeans+trans:samples=16:polish=0.2")
+    assert (planner.router.samples, planner.polish, planner.name) == (16, 0.2, "kmeans+trans:samples=16:polish=0.2")
+    with pytest.raises(ValueError, match=r"options: .*polish"):
+        get_planner("kmeans+trans:bogus=1")
+    with pytest.raises(ValueError, match=r"polish must lie in \[0, 1\)"):
+        get_planner("kmeans+trans:polish=1")
+    assert get_planner("mcts+trans:polish=0.25").polish == 0.25

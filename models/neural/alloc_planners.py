@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..planners.base import Deadline, feasible_routes
+from ..planners.base import Deadline, feasible_routes, polish_share, polished
 from ..problem import Instance, Plan
 from .alloc_env import AllocEnv, build_candidate_batch, insertion_actions
 from .alloc_reward import AllocationScorer, routed_objectives
@@ -49,6 +49,22 @@ class _Learned:
     capacity_slack: bool = True
     range_slack: bool = True
     virtual_agent: bool = True
+    polish: float = 0.0
+
+    def __post_init__(self) -> None:
+        polish_share(self.polish)
+
+    def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
+        """A feasible plan within about ``time_limit`` seconds: the planner's own in ``1 - polish`` of it, then
+        (``polish`` > 0) :func:`models.polish.polish_plan` in the time left."""
+        whole = Deadline(time_limit)
+        plan = self._solve(instance, time_limit * (1 - self.polish), seed)
+        if self.polish > 0:
+            plan = polished(instance, plan, whole, seed)
+        return Plan(plan.routes, self.name, whole.elapsed())
+
+    def _solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
+        raise NotImplementedError  # each planner's own
 
     def _router(self) -> RoutingPolicy:
         """The router (after setting torch's threads; raises FileNotFoundError naming a missing file)."""
@@ -84,12 +100,15 @@ class GreedyAllocPlanner(_Learned):
         (if above 1), and the router picks what each UAV serves (every route is still feasible).
     virtual_agent
         ``False``: the virtual agent only where no UAV is feasible (for an allocator trained so).
+    polish
+        Share of the time limit kept for :func:`models.polish.polish_plan` of the routes (0, the
+        default: the networks' own plan); polishing also gets the time the networks leave unused.
     """
 
     name: str = "greedy+trans"
 
     @torch.inference_mode()
-    def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
+    def _solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
         """A feasible plan; deterministic, so ``seed`` is unused."""
         deadline = Deadline(time_limit)
         allocator, router = self._policies()
@@ -114,7 +133,7 @@ class InsertionAllocPlanner(_Learned):
     name: str = "insertion+trans"
 
     @torch.inference_mode()
-    def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
+    def _solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
         """A feasible plan; deterministic, so ``seed`` is unused."""
         deadline = Deadline(time_limit)
         router = self._router()
@@ -132,8 +151,9 @@ class MCTSPlanner(_Learned):
     Parameters
     ----------
     name, pomo, allocator_weights, router_weights, device, num_threads, capacity_slack, range_slack,
-        virtual_agent
-        As :class:`GreedyAllocPlanner`.
+        virtual_agent, polish
+        As :class:`GreedyAllocPlanner` (``polish``: the search and its final routing get ``1 - polish``
+        of the limit).
     simulations, c_puct, tau, leaf_batch
         Search parameters (:class:`~models.neural.mcts.MCTSConfig`; defaults 80, 1.0, 0, 8).
     value_pomo
@@ -175,6 +195,7 @@ class MCTSPlanner(_Learned):
     kmeans_candidate: bool = True
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         self._config()  # validates
         if self.samples < 0:
             raise ValueError("samples must be >= 0.")
@@ -185,7 +206,7 @@ class MCTSPlanner(_Learned):
             capacity_slack=self.capacity_slack, range_slack=self.range_slack, virtual_agent=self.virtual_agent,
         )  # fmt: skip
 
-    def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
+    def _solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
         """A feasible plan within about ``time_limit`` seconds."""
         deadline = Deadline(time_limit)
         allocator, router = self._policies()

@@ -201,14 +201,29 @@ def _with_options(planner: Any, name: str, options: str, shown: str = "") -> Any
     if not _is_dataclass_object(planner):
         raise ValueError(f"planner '{name.partition(':')[0]}' takes no options.")
     names = _fields(planner)
-    if "name" not in names and "router" in names and _is_dataclass_object(planner.router):
-        # <allocation>+<router> is named after its parts: the options are the router's.
-        routing = f"{planner.router.name}:{name.partition(':')[2]}"
-        return dataclasses.replace(planner, router=_with_options(planner.router, routing, options, name))
-    shown = shown or name
-    fields = {f.name: f for f in dataclasses.fields(planner) if f.name != "name" and not f.name.startswith("on_")}
-    changes: dict = {"name": name}
-    for item in options.split(":"):
+    if "label" in names and "router" in names and _is_dataclass_object(planner.router):
+        # <allocation>+<router>: its own options (polish) and the router's; labelled with the whole name.
+        own_fields = names - {"allocator", "router", "label"}
+        items = options.split(":")
+        own = [item for item in items if item.partition("=")[0] in own_fields]
+        known = own_fields | _fields(planner.router) - {"name"}
+        for item in items:
+            if "=" not in item or item.partition("=")[0] not in known:
+                raise ValueError(f"bad planner option '{item}' in '{name}' (options: {', '.join(sorted(known))}).")
+        rest = ":".join(item for item in items if item not in own)
+        if rest:
+            routing = f"{planner.router.name}:{rest}"
+            planner = dataclasses.replace(planner, router=_with_options(planner.router, routing, rest, name))
+        return dataclasses.replace(planner, label=name, **_changes(planner, own, own_fields, name))
+    fields = names - {"name"}
+    return dataclasses.replace(planner, name=name, **_changes(planner, options.split(":"), fields, shown or name))
+
+
+def _changes(planner: Any, items: list[str], fields: set[str], shown: str) -> dict:
+    """The field values of the ``key=value`` ``items`` (each key one of ``fields``), typed as the current ones."""
+    fields = {f for f in fields if not f.startswith("on_")}
+    changes: dict = {}
+    for item in items:
         key, sep, text = item.partition("=")
         if not sep or key not in fields:
             raise ValueError(f"bad planner option '{item}' in '{shown}' (options: {', '.join(sorted(fields))}).")
@@ -226,7 +241,7 @@ def _with_options(planner: Any, name: str, options: str, shown: str = "") -> Any
         except ValueError:
             raise ValueError(f"bad value for planner option '{key}' in '{shown}': {text!r}.") from None
         changes[key] = value
-    return dataclasses.replace(planner, **changes)
+    return changes
 
 
 # -- the planners ------------------------------------------------------------------------------

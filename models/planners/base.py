@@ -95,6 +95,28 @@ class Deadline:
         return time.perf_counter() - self.start
 
 
+#: Share of the time left that polishing may spend, keeping a margin for the checks after it.
+_POLISH_SAFETY = 0.9
+
+
+def polish_share(value: float) -> float:
+    """A planner's ``polish`` field checked: the share of its time limit kept for polishing, in [0, 1)."""
+    if not 0.0 <= value < 1.0:
+        raise ValueError("polish must lie in [0, 1): the share of the time limit kept for polishing.")
+    return value
+
+
+def polished(instance, plan, deadline: Deadline, seed: int):
+    """``plan`` improved by :func:`models.polish.polish_plan` in the time left before ``deadline`` (less a
+    margin); ``plan`` itself when no time is left or it serves nothing. Never infeasible or worse."""
+    from ..polish import polish_plan
+
+    left = deadline.left() * _POLISH_SAFETY
+    if left < 1e-3 or not any(plan.routes):
+        return plan
+    return polish_plan(instance, plan, left, seed)
+
+
 #: The last line of defence behind every planner's "always feasible" promise: the one repair,
 #: :func:`models.repair.repair_routes` (a target flown twice is kept on its first route only; a
 #: route that breaks its range or capacity loses targets until it fits). Planners should never

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..problem import Instance, Plan
 from ..repair import repair_routes
-from .base import Allocator, BatchRouter, Deadline, Router
+from .base import Allocator, BatchRouter, Deadline, Router, polish_share, polished
 
 __all__ = ["AllocateThenRoute"]
 
@@ -24,18 +24,35 @@ class AllocateThenRoute:
     unserved. The time left is shared evenly over the UAVs still to route, so
     time a router does not use passes to the next one. A :class:`BatchRouter`
     routes all UAVs in one call instead.
+
+    ``polish`` > 0 keeps that share of the time limit for :func:`models.polish.polish_plan`
+    after the routing (which may use the rest, and whatever the routing leaves unused);
+    ``label`` names such a planner (e.g. ``kmeans+trans:polish=0.5``).
     """
 
     allocator: Allocator
     router: Router
+    polish: float = 0.0
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        polish_share(self.polish)
 
     @property
     def name(self) -> str:
-        """``<allocator>+<router>``, e.g. ``kmeans+ortools``."""
-        return f"{self.allocator.name}+{self.router.name}"
+        """``label``, else ``<allocator>+<router>``, e.g. ``kmeans+ortools``."""
+        return self.label or f"{self.allocator.name}+{self.router.name}"
 
     def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
         """A feasible plan within ``time_limit`` seconds."""
+        whole = Deadline(time_limit)
+        plan = self._route(instance, time_limit * (1 - self.polish), seed)
+        if self.polish > 0:
+            plan = polished(instance, plan, whole, seed)
+        return Plan(plan.routes, self.name, whole.elapsed())
+
+    def _route(self, instance: Instance, time_limit: float, seed: int) -> Plan:
+        """Allocation, then routing, within ``time_limit`` seconds."""
         deadline = Deadline(time_limit)
         rng = np.random.default_rng(seed)
         # 1. Allocation: one label per target, -1 for the virtual agent.
