@@ -140,6 +140,7 @@ def main() -> None:
     from app.main import create_app
     from app.planning import VersionFile
 
+    args.out = args.out.resolve()  # versions are registered with absolute paths: any working directory reads them
     args.out.mkdir(parents=True, exist_ok=True)
     weights = args.out / "weights"
     if not weights.exists():
@@ -185,8 +186,11 @@ def main() -> None:
     name = f"{kind}-run{run['id']}"
     files[kind] = VersionFile(run["model_version_id"], name, weights / f"{name}.pt")
     j_after = objectives(eval_bodies, args.budget, files["router"], files.get("allocator"))
+    print(f"after: mean J {j_after.mean():.4f} on {args.eval} unseen missions", flush=True)
     gain = j_after.mean() / j_before.mean() - 1
     p = wilcoxon(j_after, j_before).pvalue
+    if run["baseline_val_reward"] is None or run["baseline_holdout_objective"] is None:
+        raise SystemExit("the active version could not be scored: the comparison is void (see the log)")
     synthetic = run["val_reward"] / run["baseline_val_reward"] - 1
     held = settings.holdout_missions
     ahead = int((j_after > j_before).sum())
