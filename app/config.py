@@ -118,8 +118,8 @@ class Settings(BaseSettings):
         description="C-ACT (allocator) training config a retraining with model 'c-act' starts from: the request "
         "sets the steps (split between Phases 0, II and III in the config's ratio), the batch size, the start "
         "weights and the stored missions, the router starts from the active router version; its fixed validation "
-        "missions decide activation (with the held-out missions). The default fine-tunes at lambda = 1 in Phase "
-        "II only (no curriculum, no router steps).",
+        "missions decide activation (with the held-out missions). The default fine-tunes by self-imitation "
+        "(Phase 0, teacher 'sampled', lambda = 1; no REINFORCE, no router steps).",
     )
     webhook_allowed_hosts: str = Field(
         default="",

@@ -11,13 +11,14 @@ Every route is rechecked by :func:`~models.planners.base.feasible_routes`.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from ..planners.base import Deadline, feasible_routes, polish_share, polished
+from ..planners.base import Deadline, feasible_routes, polish_share, solve_polished
 from ..problem import Instance, Plan
 from .alloc_env import AllocEnv, build_candidate_batch, insertion_actions
 from .alloc_reward import AllocationScorer, routed_objectives
@@ -39,7 +40,7 @@ _POMO_COST = 8.0
 
 
 @dataclass(frozen=True)
-class _Learned:
+class _Learned(ABC):
     name: str = ""
     pomo: bool = True
     allocator_weights: str | Path | None = None
@@ -57,14 +58,11 @@ class _Learned:
     def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
         """A feasible plan within about ``time_limit`` seconds: the planner's own in ``1 - polish`` of it, then
         (``polish`` > 0) :func:`models.polish.polish_plan` in the time left."""
-        whole = Deadline(time_limit)
-        plan = self._solve(instance, time_limit * (1 - self.polish), seed)
-        if self.polish > 0:
-            plan = polished(instance, plan, whole, seed)
-        return Plan(plan.routes, self.name, whole.elapsed())
+        return solve_polished(self._solve, instance, time_limit, seed, self.polish, self.name)
 
+    @abstractmethod
     def _solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
-        raise NotImplementedError  # each planner's own
+        """The planner's own plan within ``time_limit`` seconds."""
 
     def _router(self) -> RoutingPolicy:
         """The router (after setting torch's threads; raises FileNotFoundError naming a missing file)."""

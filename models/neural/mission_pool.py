@@ -140,26 +140,9 @@ def plan_allocation(instance: Instance, routes: Sequence[Sequence[int]]) -> list
 
 
 def _perturbed(sub: Subproblem, config: PoolConfig, rng: np.random.Generator) -> Subproblem:
-    """A copy of the one-UAV ``sub``: candidates dropped, coordinates jittered, capacity and range scaled."""
-    inst = sub.instance
-    keep = rng.random(inst.num_targets) >= rng.uniform(0.0, config.drop)
-    if not keep.any():
-        keep[rng.integers(inst.num_targets)] = True
-    points = np.concatenate([inst.xy, inst.start, inst.end])
-    extent = float(np.ptp(points, axis=0).max()) or 1.0
-    xy = inst.xy[keep] + rng.normal(0.0, config.jitter * extent, size=(int(keep.sum()), 2))
-    factor = rng.uniform(1 - config.scale, 1 + config.scale, size=2)
-    copy = Instance(
-        depot=inst.depot,
-        xy=xy,
-        prize=inst.prize[keep],
-        demand=inst.demand[keep],
-        capacity=inst.capacity * factor[0],
-        range=inst.range * factor[1],
-        start=inst.start,
-        end=inst.end,
-        alpha=inst.alpha,
-    )
+    """A copy of the one-UAV ``sub`` (:func:`perturbed_mission`): candidates dropped, coordinates jittered,
+    capacity and range scaled."""
+    copy = perturbed_mission(sub.instance, config, rng)
     return Subproblem(copy, 0, np.arange(copy.num_targets))
 
 
@@ -204,12 +187,7 @@ def save_pool(path: str | Path, subs: Sequence[Subproblem], tours: Sequence[Sequ
     rows = list(zip(subs, tours if tours is not None else [()] * len(subs), strict=True))
     width = max(sub.instance.num_targets for sub in subs)
     arrays = subproblem_arrays(rows, range(len(rows)), width)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, format=np.array(POOL_FORMAT), **arrays)
-    tmp.replace(path)
-    return path
+    return _write(path, POOL_FORMAT, arrays)
 
 
 def load_pool(path: str | Path) -> list[Subproblem]:
@@ -276,10 +254,15 @@ def save_missions(path: str | Path, missions: Sequence[Instance]) -> Path:
         "start": cat([m.start for m in missions]),
         "end": cat([m.end for m in missions]),
     }
+    return _write(path, MISSIONS_FORMAT, arrays)
+
+
+def _write(path: str | Path, tag: str, arrays: dict[str, Any]) -> Path:
+    """``arrays`` and the format ``tag`` as one compressed ``.npz`` at ``path``, written whole or not at all."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, format=np.array(MISSIONS_FORMAT), **arrays)
+    np.savez_compressed(tmp, format=np.array(tag), **arrays)
     tmp.replace(path)
     return path
 

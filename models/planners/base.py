@@ -9,7 +9,7 @@ hierarchical planner (the paper's factorial design, Section 5.2) is an
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -106,15 +106,21 @@ def polish_share(value: float) -> float:
     return value
 
 
-def polished(instance, plan, deadline: Deadline, seed: int):
-    """``plan`` improved by :func:`models.polish.polish_plan` in the time left before ``deadline`` (less a
-    margin); ``plan`` itself when no time is left or it serves nothing. Never infeasible or worse."""
-    from ..polish import polish_plan
+def solve_polished(
+    own: Callable[[Instance, float, int], Plan], instance: Instance, time_limit: float, seed: int, share: float,
+    name: str,
+) -> Plan:  # fmt: skip
+    """``own(instance, limit, seed)`` in ``1 - share`` of ``time_limit``, then (``share`` > 0) its routes
+    improved by :func:`models.polish.polish_plan` in what is left of the whole limit (less a margin): the
+    plan labelled ``name`` with the whole wall time, never infeasible or worse than ``own``'s."""
+    whole = Deadline(time_limit)
+    plan = own(instance, time_limit * (1 - share), seed)
+    left = whole.left() * _POLISH_SAFETY
+    if share > 0 and left >= 1e-3 and any(plan.routes):
+        from ..polish import polish_plan
 
-    left = deadline.left() * _POLISH_SAFETY
-    if left < 1e-3 or not any(plan.routes):
-        return plan
-    return polish_plan(instance, plan, left, seed)
+        plan = polish_plan(instance, plan, left, seed)
+    return Plan(plan.routes, name, whole.elapsed())
 
 
 #: The last line of defence behind every planner's "always feasible" promise: the one repair,

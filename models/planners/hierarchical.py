@@ -8,7 +8,7 @@ import numpy as np
 
 from ..problem import Instance, Plan
 from ..repair import repair_routes
-from .base import Allocator, BatchRouter, Deadline, Router, polish_share, polished
+from .base import Allocator, BatchRouter, Deadline, Router, polish_share, solve_polished
 
 __all__ = ["AllocateThenRoute"]
 
@@ -45,11 +45,7 @@ class AllocateThenRoute:
 
     def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
         """A feasible plan within ``time_limit`` seconds."""
-        whole = Deadline(time_limit)
-        plan = self._route(instance, time_limit * (1 - self.polish), seed)
-        if self.polish > 0:
-            plan = polished(instance, plan, whole, seed)
-        return Plan(plan.routes, self.name, whole.elapsed())
+        return solve_polished(self._route, instance, time_limit, seed, self.polish, self.name)
 
     def _route(self, instance: Instance, time_limit: float, seed: int) -> Plan:
         """Allocation, then routing, within ``time_limit`` seconds."""
