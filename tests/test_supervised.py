@@ -15,7 +15,7 @@ from models.neural.features import build_batch
 from models.neural.policy import RoutingPolicy
 from models.neural.supervised import TeacherTours, mask_agrees, teacher_actions
 from models.neural.teacher import TeacherBudget, generate_teacher_set, load_teacher_set
-from models.neural.train import train_router
+from models.neural.train import export_weights, train_router
 from models.problem import Plan, evaluate
 
 SMALL_POLICY = {"d_model": 32, "num_layers": 1, "num_heads": 4, "d_ff": 64, "tanh_clip": 10.0, "range_cap": 16.0}
@@ -111,3 +111,8 @@ def test_a_supervised_smoke_run_lowers_the_loss(tiny_tours, tmp_path):
     assert result.step == 40 and len(losses) == 4  # a row every 10 steps: the mean loss of those steps
     assert losses[-1] < 0.8 * losses[0]
     assert json.loads((tmp_path / "run" / "config.json").read_text())["phase"] == "supervised"
+    # The exported weights' manifest names the teacher data they learned from.
+    manifest = json.loads(export_weights(tmp_path / "run", tmp_path / "sl.pt").read_text())
+    teacher, data = manifest["teacher_data"], json.loads((tiny_tours / "manifest.json").read_text())
+    assert (teacher["path"], teacher["rows_read"], teacher["seed"], teacher["count"]) == (str(tiny_tours), "all", 11, 8)
+    assert (teacher["sha256"], teacher["budget"]["max_iterations"]) == (data["sha256"], 50)

@@ -74,6 +74,7 @@ __all__ = [
     "load_teacher_set",
     "solve_teacher",
     "subproblem_arrays",
+    "teacher_record",
 ]
 
 #: The manifest beside the shards.
@@ -196,6 +197,19 @@ def _set_sha256(shards: dict) -> str:
     """sha256 of the whole set: of the shards' sha256 in shard order, one per line."""
     lines = "".join(f"{shards[name]['sha256']}\n" for name in sorted(shards))
     return hashlib.sha256(lines.encode()).hexdigest()
+
+
+def teacher_record(path: str | Path, limit: int = 0) -> dict:
+    """What a trained model's manifest says of the teacher data set in ``path`` it learned from: the set's
+    seed, size, PyVRP budget, generator, wall time and sha256 (of its shards), and how many rows were read
+    (``limit``, 0: all); only the path and the limit when the set is not there to read."""
+    record: dict = {"path": str(path), "rows_read": limit or "all"}
+    manifest = Path(path) / MANIFEST
+    if manifest.is_file():
+        header = json.loads(manifest.read_text())
+        keys = ("format", "seed", "size", "count", "complete", "budget", "generator", "wall_s", "sha256")
+        record |= {key: header[key] for key in keys if key in header}
+    return record
 
 
 def _write_manifest(out: Path, header: dict, shards: dict, wall_s: float) -> None:

@@ -249,7 +249,9 @@ def export_weights(run_dir: str | Path, weights: str | Path, which: str = "best"
     The manifest (:func:`.training.rundir.export_run`) holds the training config,
     seed and data distribution, steps, wall time, hardware, validation curve, the
     final metrics (with the train reward at the checkpoint's step), the sha256 of
-    the weights, the start weights of a fine-tuning run and the command. Returns
+    the weights, the start weights of a fine-tuning run (with their own manifest,
+    so a fine-tuned router's tells each phase), the command and, for the
+    supervised phase, the teacher data (:func:`.teacher.teacher_record`). Returns
     the manifest's path.
     """
 
@@ -258,4 +260,13 @@ def export_weights(run_dir: str | Path, weights: str | Path, which: str = "best"
         policy.load_state_dict(saved.model)
         return save_weights(policy, weights)
 
-    return export_run(run_dir, RouterTask.kind, RouterTrainConfig, which, write, _router_metrics, "init_weights")
+    def teacher(config: RouterTrainConfig) -> dict:
+        if config.phase is not RouterPhase.SUPERVISED:
+            return {}
+        from .teacher import teacher_record
+
+        return {"teacher_data": teacher_record(config.teacher_data, config.teacher_size)}
+
+    return export_run(
+        run_dir, RouterTask.kind, RouterTrainConfig, which, write, _router_metrics, "init_weights", teacher
+    )

@@ -139,6 +139,7 @@ def export_run(
     write: Callable[[Checkpoint, RunConfig], Path | dict[str, Path]],
     metrics: Callable[[Checkpoint, RunConfig, list[dict]], dict],
     init_key: str,
+    extra: Callable[[RunConfig], dict] | None = None,
 ) -> Path:
     """Write a run's ``best`` (or ``latest``) checkpoint as weights plus their manifest; returns its path.
 
@@ -160,6 +161,8 @@ def export_run(
         ``metrics(checkpoint, config, log rows)``: the model kind's own ``final_metrics``.
     init_key
         The manifest key of the start weights (the config field that names them).
+    extra
+        ``extra(config)``: more top-level manifest keys of the model kind (e.g. the router's teacher data).
     """
     if which not in ("best", "latest"):
         raise ValueError("which must be 'best' or 'latest'.")
@@ -190,6 +193,8 @@ def export_run(
         | metrics(saved, config, rows),
         "command": command or f"uavplan train {kind} --config {run_dir / CONFIG} --out {run_dir}",
     }
+    if extra is not None:
+        manifest |= extra(config)
     if (init := read_init(run_dir)) is not None:
         manifest[init_key] = init | _start_manifest(init)
     path = manifest_path(next(iter(files.values())))
