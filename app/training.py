@@ -320,7 +320,7 @@ def _train_allocator(worker, run_id: int, options: dict, out_dir: Path, watch: _
     towards its start, when it learned on stored missions) becomes ``allocator-run<id>.pt`` (its Phase
     III router kept beside it), scored with the router missions plan with: the active router version's,
     the run's own where none is active; with stored missions also on the held-out ones with
-    ``greedy+trans``."""
+    ``greedy+trans:polish=0`` (the networks' own plan)."""
     from models.neural.cact import export_cact, train_cact
     from models.neural.cact_config import load_cact_config
 
@@ -358,7 +358,8 @@ def _train_allocator(worker, run_id: int, options: dict, out_dir: Path, watch: _
         key = crud.allocator_validation_set_key(config.to_dict(), crud.file_sha256(serving))
         return key, lambda file: score_allocator(file, serving, config)
 
-    holdout = _holdout(worker, options, "greedy+trans",
+    # The networks' own plan (no polishing), so that the held-out score measures the allocator.
+    holdout = _holdout(worker, options, "greedy+trans:polish=0",
                        lambda file: {"allocator_weights": file, "router_weights": router()})  # fmt: skip
     return _Trained("allocator", weights, _progress(result, options, watch), scoring, holdout)
 

@@ -14,7 +14,8 @@ and their objectives compared (Wilcoxon signed-rank test). Run it as
 With ``--model c-act`` it measures the allocator instead, on a shift where the allocation matters
 (``allocator_mission``: 120-220 heavy deliveries in 4-8 districts, the depot at the edge, five to
 eight UAVs of unlike capacities, where the synthetic allocator met three to six alike ones), scoring
-``greedy+trans`` with the active router before and after:
+``greedy+trans:polish=0`` (the networks' own plan, as the docs' figures were measured) with the active
+router before and after:
 
     python -m scripts.retrain_shift --model c-act --out out/retrain_shift_cact --steps 300 --batch-size 24
 
@@ -102,7 +103,7 @@ def _body(config, rng: np.random.Generator, planner: str | None, budget_s: float
 #: Per model: the kind of its versions, the planner that serves it, the shifted distribution.
 MODELS = {
     "router": ("router", "kmeans+trans", operator_mission),
-    "c-act": ("allocator", "greedy+trans", allocator_mission),
+    "c-act": ("allocator", "greedy+trans:polish=0", allocator_mission),
 }
 
 

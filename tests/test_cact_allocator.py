@@ -165,9 +165,9 @@ def test_insertion_planner_routes_the_insertion_allocation_feasibly():
     mission = generate(GeneratorConfig(num_targets=120, num_uavs=4), np.random.default_rng(7))
     batch = build_candidate_batch([mission])
     labels = AllocEnv(batch).labels(insertion_actions(batch))[0]
-    planner = get_planner("insertion+trans")
+    planner = get_planner("insertion+trans:polish=0")  # the allocation's own routes (polishing may move targets)
     plan = planner.solve(mission, 10.0, 0)
-    assert planner.name == "insertion+trans" and not violations(mission, plan)
+    assert planner.name == "insertion+trans:polish=0" and not violations(mission, plan)
     for k, route in enumerate(plan.routes):
         assert (labels[list(route)] == k).all()
     assert plan.routes == planner.solve(mission, 10.0, 1).routes

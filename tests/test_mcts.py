@@ -47,6 +47,36 @@ def test_mcts_keeps_its_time_budget_and_plans_feasibly(nets):
     assert feasible_routes(mission, plan.routes) == plan.routes
 
 
+def test_no_batch_is_begun_that_cannot_fit_the_time_left(nets, monkeypatch):
+    """Where half of leaf_batch root expansions outlasts what is left of the deadline (thousands of targets),
+    the search runs no simulation and returns the root's greedy completion, instead of overrunning; given
+    the time, the same search simulates."""
+    import time
+
+    from models.neural import mcts
+
+    allocator, router, _ = nets
+    original = mcts._Search.expand
+
+    def slow(self, states):  # every expansion takes 0.1 s: a batch of 8 leaves at least 0.4 s
+        time.sleep(0.1)
+        return original(self, states)
+
+    monkeypatch.setattr(mcts._Search, "expand", slow)
+    mission = _mission(12, 2)
+    config = MCTSConfig(simulations=8)
+
+    def search(seconds):
+        scorer = AllocationScorer(mission, router)
+        return search_allocation(mission, allocator, scorer, config, Deadline(seconds), np.random.default_rng(0))
+
+    tic = time.perf_counter()
+    short = search(0.35)
+    assert short.simulations == 0 and time.perf_counter() - tic < 0.35
+    assert (short.labels >= -1).all() and len(short.labels) == 12
+    assert search(3.0).simulations > 0
+
+
 @pytest.mark.parametrize("simulations", [1, 5, 40])
 def test_any_simulation_count_plans_and_tau_zero_repeats(nets, simulations):
     """N = 12, K = 2 with a generous clock: the same seed gives the same feasible plan (tau = 0)."""

@@ -146,7 +146,7 @@ def test_polishing_keeps_a_plan_feasible_and_no_worse_than_the_planners_own(spec
     inst = generate(GeneratorConfig(num_targets=40, num_uavs=3), np.random.default_rng(11))
     polished = get_planner(spec).solve(inst, 2.0, 0)
     assert not violations(inst, polished) and polished.planner == spec
-    own = get_planner(spec.partition(":")[0]).solve(inst, 2.0, 0)
+    own = get_planner(spec.partition(":")[0] + ":polish=0").solve(inst, 2.0, 0)
     if spec.startswith(("kmeans+trans", "greedy+trans")):  # deterministic networks: the very plan polished
         assert evaluate(inst, polished).objective >= evaluate(inst, own).objective - 1e-9
 
@@ -160,3 +160,16 @@ def test_allocate_then_route_takes_its_own_and_its_routers_options():
     with pytest.raises(ValueError, match=r"polish must lie in \[0, 1\)"):
         get_planner("kmeans+trans:polish=1")
     assert get_planner("mcts+trans:polish=0.25").polish == 0.25
+
+
+@pytest.mark.parametrize(
+    ("name", "share"),
+    [("mcts+trans", 0.3), ("mcts+trans-greedy", 0.3), ("mcts+trans-nocurr", 0.3), ("mcts+trans-nova", 0.3),
+     ("greedy+trans", 0.5), ("insertion+trans", 0.5), ("kmeans+trans", 0.0), ("kmeans+trans-greedy", 0.0),
+     ("random+trans", 0.0)],
+)  # fmt: skip
+def test_the_learned_allocation_planners_polish_by_default_and_allocate_then_route_does_not(name, share):
+    """Polishing is on where it measured better (docs/benchmarks.md); ``<allocation>+<router>`` keeps measuring
+    the network's own decoding, and ``:polish=0`` gives any planner's plain form."""
+    assert get_planner(name).polish == share
+    assert get_planner(f"{name}:polish=0").polish == 0.0

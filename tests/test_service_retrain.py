@@ -365,7 +365,7 @@ def test_an_allocator_retrains_on_the_stored_missions(
         monkeypatch.setattr(training, "_holdout", holdout)
         done = wait_run(client, client.post("/admin/retrain", json=body, headers=AUTH).json()["id"])
     assert done["status"] == "done", done["error"]
-    assert planners == ["greedy+trans"]
+    assert planners == ["greedy+trans:polish=0"]
     assert (done["holdout_objective"], done["baseline_holdout_objective"]) == (pytest.approx(5.0 + holdout_gain), 5.0)
     assert done["activated"] is activated
     manifest = json.loads((tmp_path / f"allocator-run{done['id']}.manifest.json").read_text())

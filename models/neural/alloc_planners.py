@@ -99,8 +99,9 @@ class GreedyAllocPlanner(_Learned):
     virtual_agent
         ``False``: the virtual agent only where no UAV is feasible (for an allocator trained so).
     polish
-        Share of the time limit kept for :func:`models.polish.polish_plan` of the routes (0, the
-        default: the networks' own plan); polishing also gets the time the networks leave unused.
+        Share of the time limit kept for :func:`models.polish.polish_plan` of the routes (0: the
+        networks' own plan); polishing also gets the time the networks leave unused. The registry's
+        names polish by default (:data:`models.planners.ALLOCATION_POLISH`, ``MCTS_POLISH``).
     """
 
     name: str = "greedy+trans"

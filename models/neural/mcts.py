@@ -25,8 +25,9 @@ subtree is kept. The search follows a linear schedule (after step t it may
 have used (t + 1) / H of its budget, H the steps up to the last target the
 root's greedy completion gives a UAV; what a step leaves unused carries over)
 and never starts a batch it does not expect to finish (a batch's cost is
-estimated in proportion to the targets left to decide); when the deadline
-passes, the current root's greedy completion (already known) finishes the
+estimated in proportion to the targets left to decide; before the first, from
+the root's own expansion, and when even that low estimate exceeds the time left
+no batch runs at all); when the deadline passes, the current root's greedy completion (already known) finishes the
 allocation, so a search always returns a complete allocation.
 """
 
@@ -238,6 +239,10 @@ class _Search:
         return int(rng.choice(len(p), p=p / p.sum()))
 
 
+#: Share of leaf_batch root expansions taken as a low estimate of one leaf batch's wall time.
+_BATCH_SHARE = 0.5
+
+
 @torch.inference_mode()
 def search_allocation(
     instance: Instance,
@@ -250,12 +255,17 @@ def search_allocation(
     """An allocation of ``instance`` by MCTS within ``deadline`` (see the module docstring)."""
     search = _Search(instance, policy, scorer, config)
     env = search.env
+    tic = time.perf_counter()
     root = search.expand(env.reset())[0]
+    # A leaf batch expands up to leaf_batch nodes as the root was (a rollout over the undecided targets and
+    # a routing of every UAV); half of that is a low estimate of its cost. No search when even that does not
+    # fit: a batch runs to its end, so one begun too late overruns the limit (thousands of targets).
+    searchable = deadline.left() >= _BATCH_SHARE * config.leaf_batch * (time.perf_counter() - tic)
     begin, budget = time.perf_counter(), deadline.left()
     rate = None  # running estimate of one simulation batch's wall time per undecided target
     searched = 0
     # Main loop: search at the root, commit one action, keep the subtree.
-    while not root.terminal and deadline.left() > 0:
+    while searchable and not root.terminal and deadline.left() > 0:
         if root.valid.sum() > 1:
             # Linear schedule over the steps still to decide: after step t the search may have used
             # (t + 1) / H of its budget, H = 1 + the last step the root's greedy completion gives a UAV

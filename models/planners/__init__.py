@@ -27,6 +27,8 @@ from typing import Any, Literal
 from .base import VIRTUAL_AGENT, Allocator, Deadline, Planner, Router
 
 __all__ = [
+    "ALLOCATION_POLISH",
+    "MCTS_POLISH",
     "VIRTUAL_AGENT",
     "Allocator",
     "Deadline",
@@ -363,10 +365,18 @@ def _mcts() -> type:
     return _alloc_planners().MCTSPlanner
 
 
-def _allocating(name: str, planner_cls: Callable[[], type], pomo: bool, fallback: str) -> PlannerSpec:
+def _greedy_alloc() -> type:
+    return _alloc_planners().GreedyAllocPlanner
+
+
+def _insertion_alloc() -> type:
+    return _alloc_planners().InsertionAllocPlanner
+
+
+def _allocating(name: str, planner_cls: Callable[[], type], pomo: bool, fallback: str, **options) -> PlannerSpec:
     """``greedy+trans`` / ``mcts+trans[-greedy]``: the learned allocator and router; without either,
     ``fallback``."""
-    build = _learned(planner_cls, name, pomo)
+    build = _learned(planner_cls, name, pomo, **options)
     return PlannerSpec(name, build, needs=("allocator", "router"), fallback=fallback, reads_dist=False)
 
 
@@ -375,16 +385,22 @@ def _reference(name: str, build: Callable[[LearnedModels], Planner]) -> PlannerS
     return PlannerSpec(name, build, needs=("router",), served=False, reads_dist=False)
 
 
-register(_allocating("greedy+trans", lambda: _alloc_planners().GreedyAllocPlanner, True, "kmeans+trans"))
-register(_allocating("mcts+trans", _mcts, True, "kmeans+trans"))
-register(_allocating("mcts+trans-greedy", _mcts, False, "kmeans+trans-greedy"))
+#: Default ``polish`` shares of the learned-allocation planners (docs/benchmarks.md, "Polishing the learned
+#: planners' routes": ahead of the plain form on all 40 missions at N = 80-300). MCTS spends most of its
+#: limit searching; the one-shot planners leave nearly all of it to polishing anyway. ``<allocation>+<router>``
+#: (``kmeans+trans``, ``random+trans``) stays the networks' own decoding, so that it measures the network.
+MCTS_POLISH = 0.3
+ALLOCATION_POLISH = 0.5
+
+register(_allocating("greedy+trans", _greedy_alloc, True, "kmeans+trans", polish=ALLOCATION_POLISH))
+register(_allocating("mcts+trans", _mcts, True, "kmeans+trans", polish=MCTS_POLISH))
+register(_allocating("mcts+trans-greedy", _mcts, False, "kmeans+trans-greedy", polish=MCTS_POLISH))
 # The learned allocator's heuristic reference, and the ablations tied to their own allocator weights.
-_insertion = _learned(lambda: _alloc_planners().InsertionAllocPlanner, "insertion+trans", True)
-register(_reference("insertion+trans", _insertion))
-register(_reference("mcts+trans-nocurr", _learned(_mcts, "mcts+trans-nocurr", True, "allocator_nocurr.pt")))
-register(
-    _reference("mcts+trans-nova", _learned(_mcts, "mcts+trans-nova", True, "allocator_nova.pt", virtual_agent=False))
-)
+register(_reference("insertion+trans", _learned(_insertion_alloc, "insertion+trans", True, polish=ALLOCATION_POLISH)))
+_nocurr = _learned(_mcts, "mcts+trans-nocurr", True, "allocator_nocurr.pt", polish=MCTS_POLISH)
+register(_reference("mcts+trans-nocurr", _nocurr))
+_nova = _learned(_mcts, "mcts+trans-nova", True, "allocator_nova.pt", virtual_agent=False, polish=MCTS_POLISH)
+register(_reference("mcts+trans-nova", _nova))
 
 
 def _decompose(models: LearnedModels) -> Planner:
