@@ -137,6 +137,7 @@ def plot_training_curves(runs: dict[str, Path | str], path, title: str = "C-ACT 
     fig = Figure(figsize=(7.5, 4.5), dpi=120)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
+    phases = False
     for label, run in runs.items():
         log = Path(run) if Path(run).suffix == ".csv" else Path(run) / "log.csv"
         with log.open(newline="") as handle:
@@ -149,9 +150,10 @@ def plot_training_curves(runs: dict[str, Path | str], path, title: str = "C-ACT 
         if any(r.get("phase") == "III" for r in every):  # the last logged step before Phase III
             start = max((int(r["step"]) for r in every if r.get("phase") != "III"), default=0)
             ax.axvline(start, color=line.get_color(), linestyle=":", linewidth=0.8)
+            phases = True
     ax.set_xlabel("training step")
     ax.set_ylabel("validation reward (J / largest prize, greedy)")
-    ax.set_title(title + " (dotted: Phase III starts)", fontsize=10)
+    ax.set_title(title + (" (dotted: Phase III starts)" if phases else ""), fontsize=10)
     ax.grid(True, linewidth=0.3, alpha=0.5)
     ax.legend(fontsize=8)
     fig.tight_layout()

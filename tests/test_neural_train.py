@@ -31,14 +31,15 @@ SMOKE = CONFIGS / "router_smoke.json"
 @pytest.mark.parametrize("name", sorted(p.name for p in CONFIGS.glob("router*.json")))
 def test_config_files_map_one_to_one_onto_the_dataclass(name):
     """Each router config loads, keeps the paper's architecture (128 / 3 layers / 8 heads), N_aug = 8 and
-    lr 1e-4 (1e-5 in the decay runs, 3e-4 / 3e-5 in the supervised run and its fine-tuning), and round-trips."""
+    lr 1e-4 (1e-5 in the decay runs, 3e-4 / 3e-5 in the supervised run and its fine-tuning, 2e-5 after the warm
+    supervised run), and round-trips."""
     raw = read_config(CONFIGS / name)
     config = load_config(CONFIGS / name)
     assert config.to_dict() == raw
     assert (config.policy.d_model, config.policy.num_layers, config.policy.num_heads) == (128, 3, 8)
     assert config.num_augmentations == 8 and config.max_grad_norm == 1.0
     own = {"router_supervised.json": 3e-4, "router_supervised_warm.json": 1e-4, "router_sl_finetune.json": 3e-5,
-           "router_retrain.json": 3e-5}  # fmt: skip
+           "router_sl_warm_finetune.json": 2e-5, "router_retrain.json": 3e-5}  # fmt: skip
     assert config.lr == own.get(name, 1e-5 if "decay" in name else 1e-4)  # decay runs: a tenth; issue 16: own
 
 

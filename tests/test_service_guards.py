@@ -272,7 +272,8 @@ def test_a_running_mission_shows_its_progress(fresh_database_url, tmp_path):
     settings = make_settings(fresh_database_url, tmp_path, max_targets=1000, max_uavs=20)
     with TestClient(create_app(settings)) as client:
         wait_ready(client)
-        mission = client.post("/plan?wait=false", json=large_mission()).json()
+        # 8 s: on a loaded machine decompose's construction alone can take most of 5 s
+        mission = client.post("/plan?wait=false", json=large_mission(budget_s=8.0)).json()
         seen: list[dict] = []
         deadline = time.monotonic() + 30
         while (found := client.get(f"/missions/{mission['id']}").json())["status"] != "done":
