@@ -2,7 +2,8 @@
 # The learned planners' benchmarks of docs/bench/router.md, docs/bench/learned.md and docs/bench/large.md, one after the
 # other (about 70 minutes on 2 cores): the router on K = 1, the K = 6 table with the plain (`:polish=0`) forms beside
 # the defaults (and N = 80 / 100 on 20 missions, and mcts+trans with sampled final routes), K = 9 zero-shot, the MCTS
-# simulation-count sweep, the N = 300 ablation and mcts+trans on N = 1000 / 3000. Run on a quiet machine: the time-limited planners share the cores.
+# simulation-count sweep, the N = 300 ablation and mcts+trans on N = 1000 / 3000. Run on a quiet machine: the
+# time-limited planners share the cores.
 #
 #   scripts/bench_learned.sh [STEP...]     (default: all steps; names: k1 k6 k6small samples k9 sweep ablation large)
 #

@@ -25,10 +25,11 @@ subtree is kept. The search follows a linear schedule (after step t it may
 have used (t + 1) / H of its budget, H the steps up to the last target the
 root's greedy completion gives a UAV; what a step leaves unused carries over)
 and never starts a batch it does not expect to finish (a batch's cost is
-estimated in proportion to the targets left to decide; before the first, from
-the root's own expansion, and when even that low estimate exceeds the time left
-no batch runs at all); when the deadline passes, the current root's greedy completion (already known) finishes the
-allocation, so a search always returns a complete allocation.
+estimated in proportion to the targets left to decide; before the first batch
+from the root's own expansion, and when even that low estimate exceeds the time
+left no batch runs at all); when the deadline passes, the current root's greedy
+completion (already known) finishes the allocation, so a search always returns a
+complete allocation.
 """
 
 from __future__ import annotations
