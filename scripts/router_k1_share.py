@@ -25,6 +25,7 @@ def main() -> None:
     parser.add_argument("--weights", default=None, help="router weights (default weights/router.pt)")
     parser.add_argument("--records", default="docs/bench/router_k1_records.csv")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--starts", type=int, default=1, help="POMO's multiple starts per rollout (default 1)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     policy = load_policy(args.weights)
@@ -36,7 +37,7 @@ def main() -> None:
         pyvrp = np.mean([reference[m.name] for m in missions])
         shares = []
         for pomo in (False, True):
-            routed = route_subproblems(subs, policy, pomo=pomo)
+            routed = route_subproblems(subs, policy, pomo=pomo, starts=args.starts)
             shares.append(100 * np.mean([r.objective(m.alpha) for m, r in zip(missions, routed, strict=True)]) / pyvrp)
         print(f"N = {n}: greedy {shares[0]:.1f} %, POMO-8 {shares[1]:.1f} % of PyVRP's recorded objective")
 

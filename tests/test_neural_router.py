@@ -106,6 +106,54 @@ def test_pomo_is_never_worse_than_greedy(weights):
     assert min(gain) >= -1e-9 and max(gain) > 0
 
 
+def test_multiple_starts_begin_at_the_most_probable_first_targets_and_copy_zero_is_the_greedy_rollout(weights):
+    """starts = 3: copy s of a row begins with its s-th most probable first action, copy 0 is the
+    greedy rollout itself, and the forced first action adds no log-probability."""
+    policy = load_policy(weights, "cpu")
+    batch = build_batch([normalise(s) for s in validation_set(SubproblemConfig(num_targets=(10, 30)), 6, seed=2)])
+    with torch.inference_mode():
+        greedy = policy(batch, Greedy())
+        many = policy(batch, Greedy(), 3)
+        env = RoutingEnv(batch)
+        state = env.reset()
+        first = policy.log_probs(policy.encode(batch), state, env.mask(state)).topk(3, -1).indices  # [6, 3]
+    assert many.actions.shape[0] == 18
+    assert torch.equal(many.actions[:, 0].view(6, 3), first)
+    assert torch.equal(many.reward.view(6, 3)[:, 0], greedy.reward)
+    assert torch.all(many.log_prob.view(6, 3)[:, 0] > greedy.log_prob)  # the first action's term is left out
+
+
+@pytest.mark.parametrize("pomo", [False, True])
+def test_multiple_starts_are_never_worse_than_one_and_route_feasibly(weights, mission, pomo):
+    """Best of 4 starts (the first of them the one-start rollout): objective >= one start's on every
+    sub-problem, better on some, feasible, and the same batched or alone."""
+    policy = load_policy(weights, "cpu")
+    subs = validation_set(SubproblemConfig(num_targets=(10, 40)), 24, seed=5)
+    one = route_subproblems(subs, policy, pomo=pomo)
+    four = route_subproblems(subs, policy, pomo=pomo, starts=4)
+    alpha = subs[0].instance.alpha
+    gain = [f.objective(alpha) - o.objective(alpha) for f, o in zip(four, one, strict=True)]
+    assert min(gain) >= -1e-9 and max(gain) > 0
+    assert all(not violations(s.instance, _plan_of(s, r.route)) for s, r in zip(subs, four, strict=True))
+    mixed = _mixed_subproblems(mission)
+    together = _routes(route_subproblems(mixed, policy, pomo=pomo, starts=4))
+    assert together == [_routes(route_subproblems([s], policy, pomo=pomo, starts=4))[0] for s in mixed]
+    assert _routes(route_subproblems(mixed, policy, pomo=pomo, starts=4, batch_size=2)) == together
+    from models.planners.base import Deadline
+
+    expired = Deadline(1e-9)  # no time for the multiple starts: the one-start routes
+    assert _routes(route_subproblems(subs, policy, pomo=pomo, starts=4, deadline=expired)) == _routes(one)
+
+
+def test_the_trans_router_starts_sixteen_times_and_trans_greedy_once():
+    """``kmeans+trans`` is POMO-8 from 16 first targets, ``:starts=1`` its one-start form, ``-greedy`` one rollout."""
+    assert get_planner("kmeans+trans").router.starts == 16
+    assert get_planner("kmeans+trans:starts=1").router.starts == 1
+    assert get_planner("kmeans+trans-greedy").router.starts == 1
+    with pytest.raises(ValueError, match="starts must be positive"):
+        TransformerRouter(starts=0)
+
+
 def test_sampling_rounds_only_replace_routes_they_beat_and_stop_at_the_deadline(weights, mission):
     """32 samples after POMO-8: every route at least as good and feasible, some better, repeatable by
     seed; with the deadline already passed no round runs (the POMO-8 routes)."""

@@ -15,6 +15,7 @@ import torch
 import torch.multiprocessing as mp
 
 from models.neural import train as train_module
+from models.neural.augment import augment
 from models.neural.checkpoint import load_checkpoint, load_weights, manifest_path, save_checkpoint, save_weights
 from models.neural.config import PolicyConfig, RouterTrainConfig, load_config, read_config
 from models.neural.decode import Greedy
@@ -39,7 +40,8 @@ def test_config_files_map_one_to_one_onto_the_dataclass(name):
     assert (config.policy.d_model, config.policy.num_layers, config.policy.num_heads) == (128, 3, 8)
     assert config.num_augmentations == 8 and config.max_grad_norm == 1.0
     own = {"router_supervised.json": 3e-4, "router_supervised_warm.json": 1e-4, "router_sl_finetune.json": 3e-5,
-           "router_sl_warm_finetune.json": 2e-5, "router_retrain.json": 3e-5}  # fmt: skip
+           "router_sl_warm_finetune.json": 2e-5, "router_retrain.json": 3e-5,
+           "router_multistart.json": 2e-5}  # fmt: skip
     assert config.lr == own.get(name, 1e-5 if "decay" in name else 1e-4)  # decay runs: a tenth; issue 16: own
 
 
@@ -184,6 +186,26 @@ def test_length_weight_shapes_the_training_signal_but_not_the_logged_objective(m
     expected = result.prize - 30.0 * batch.alpha * result.length
     assert torch.allclose(train_module.training_reward(result, batch, 30.0), expected)
     assert bool((result.length > 0).any()) and bool((expected < result.reward).any())
+
+
+def test_a_step_with_multiple_starts_rolls_out_every_start_under_every_symmetry(monkeypatch):
+    """``starts`` = 3: the logged reward is the mean over the sub-problems' 8 x 3 rollouts (one shared
+    baseline each), which a one-start step does not reach; the gradient is real; 0 starts is refused."""
+    config = replace(load_config(SMOKE), batch_size=4, starts=3)
+    logged, grads = _greedy_step(config, monkeypatch)
+    one, _ = _greedy_step(replace(config, starts=1), monkeypatch)
+    subs = draw_subproblems(config.data, 4, np.random.default_rng([config.seed, 0, 0]))
+    torch.manual_seed(0)
+    policy = RoutingPolicy(config.policy)
+    batch = augment(build_batch([normalise(s) for s in subs]), config.num_augmentations)
+    with torch.no_grad():
+        rewards = policy(batch, Greedy(), 3).reward
+    assert rewards.numel() == 4 * config.num_augmentations * 3
+    assert logged == pytest.approx(float(rewards.mean()), rel=1e-9)
+    assert logged != pytest.approx(one, rel=1e-9)
+    assert any(float(g.abs().max()) > 0 for g in grads.values())
+    with pytest.raises(ValueError, match="starts must be positive"):
+        replace(load_config(SMOKE), starts=0)
 
 
 @pytest.mark.parametrize("weight", [-1.0, float("inf")])

@@ -277,6 +277,12 @@ class RouterTrainConfig(TrainConfig):
         weight makes tour length a signal of its own. Validation, POMO's
         choice of the best rollout and inference always use the instance's
         objective (weight 1).
+    starts
+        POMO's multiple starts in training: every sampled rollout is made from each of the
+        policy's ``starts`` most probable first targets, and the baseline is shared by all
+        ``num_augmentations * starts`` rollouts of a sub-problem; validation then scores each
+        sub-problem's best greedy rollout from its ``starts`` most probable first targets, as
+        the multi-start router decodes. 1 (default): one start, the plain greedy rollout.
     phase
         ``pomo`` (the default) or ``supervised`` (:class:`RouterPhase`).
     teacher_data, teacher_size
@@ -301,6 +307,7 @@ class RouterTrainConfig(TrainConfig):
     epoch_size: int = 6400
     chunks: int = 1
     length_weight: float = 1.0
+    starts: int = 1
     init_weights: str = ""
     phase: RouterPhase = RouterPhase.POMO
     teacher_size: int = 0
@@ -314,7 +321,7 @@ class RouterTrainConfig(TrainConfig):
     def __post_init__(self) -> None:
         require_positive(self, ("steps", "batch_size", "epoch_size"))
         super().__post_init__()
-        require_positive(self, ("chunks",))
+        require_positive(self, ("chunks", "starts"))
         if not (math.isfinite(self.length_weight) and self.length_weight >= 0):
             raise ValueError("length_weight must be finite and >= 0.")
         if self.phase not in set(RouterPhase):

@@ -65,20 +65,44 @@ class _Policy(Protocol):
     def log_probs(self, encoded, state: RouteState, mask: torch.Tensor) -> torch.Tensor: ...
 
 
-def rollout(policy: _Policy, batch: SubproblemBatch, strategy: DecodeStrategy) -> Rollout:
-    """Decode one route for every row of ``batch``.
+def rollout(policy: _Policy, batch: SubproblemBatch, strategy: DecodeStrategy, starts: int = 1) -> Rollout:
+    """Decode one route for every row of ``batch`` (``starts`` routes with ``starts`` > 1).
 
     Each step: (1) mask the infeasible actions, (2) score the feasible ones,
     (3) let the strategy pick one, (4) add its log-probability (0 for rows
     already done, whose only action is 0), (5) advance the environment. The
     loop stops as soon as every route has ended.
+
+    ``starts`` > 1 is POMO's multiple starts: every row is decoded ``starts``
+    times from one encoding, copy s beginning with the row's s-th most probable
+    first action (its most probable one where fewer are feasible) and the
+    strategy choosing every later action. Row ``r * starts + s`` of the result
+    is copy s of row r, so :func:`best_of` with ``starts`` per group (times the
+    augmentations) picks the best start. A forced first action adds nothing to
+    ``log_prob`` (the strategy did not choose it; POMO's gradient leaves it out).
     """
+    if starts < 1:
+        raise ValueError("starts must be >= 1.")
     env = RoutingEnv(batch)
     encoded = policy.encode(batch)
     state = env.reset()
     log_prob = torch.zeros(batch.size, device=batch.xy.device)  # [batch]
     actions = []
-    for _ in range(env.max_steps):
+    if starts > 1:
+        log_probs = policy.log_probs(encoded, state, env.mask(state))  # [batch, n]
+        top, first = log_probs.detach().topk(min(starts, batch.num_nodes), -1)  # [batch, s]
+        first = torch.where(torch.isfinite(top), first, first[:, :1])
+        if first.shape[1] < starts:  # fewer nodes than starts: the most probable action fills the rest
+            first = torch.cat([first, first[:, :1].expand(-1, starts - first.shape[1])], 1)
+        batch = batch.repeat(starts)
+        encoded = encoded.repeat(starts)
+        env = RoutingEnv(batch)
+        state = env.reset()
+        action = first.reshape(-1)  # [batch * starts]
+        log_prob = torch.zeros(batch.size, device=batch.xy.device)
+        actions.append(action)
+        state = env.step(state, action)
+    for _ in range(env.max_steps - len(actions)):
         mask = env.mask(state)  # [batch, n]
         log_probs = policy.log_probs(encoded, state, mask)  # [batch, n]
         action = strategy.select(log_probs)  # [batch]

@@ -18,7 +18,7 @@ with a decoding strategy and returns the rollout (see :mod:`.decode`).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import torch
 import torch.nn.functional as F
@@ -64,6 +64,11 @@ class EncodedBatch:
     glimpse_key: torch.Tensor  # [batch, M, d/M, n], transposed and contiguous for the per-step matmul
     glimpse_value: torch.Tensor  # [batch, M, n, d/M], contiguous
     logit_key: torch.Tensor  # [batch, n, d] h_j W^K_lo of Eq. (27)
+
+    def repeat(self, times: int) -> EncodedBatch:
+        """Each row ``times`` times in a row, as :meth:`SubproblemBatch.repeat` lays them out."""
+        tensors = (getattr(self, f.name) for f in fields(self))
+        return EncodedBatch(*(tensor.repeat_interleave(times, 0) for tensor in tensors))
 
 
 class RoutingPolicy(nn.Module):
@@ -129,6 +134,6 @@ class RoutingPolicy(nn.Module):
         logits = self.config.tanh_clip * torch.tanh(score)  # Eq. (27)
         return torch.log_softmax(logits.masked_fill(~mask, float("-inf")), -1)
 
-    def forward(self, batch: SubproblemBatch, strategy: DecodeStrategy) -> Rollout:
-        """Roll every row of ``batch`` out with ``strategy`` (the one decode loop, :func:`.decode.rollout`)."""
-        return rollout(self, batch, strategy)
+    def forward(self, batch: SubproblemBatch, strategy: DecodeStrategy, starts: int = 1) -> Rollout:
+        """Roll every row of ``batch`` out with ``strategy`` from ``starts`` first actions (:func:`.decode.rollout`)."""
+        return rollout(self, batch, strategy, starts)

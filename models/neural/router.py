@@ -115,6 +115,7 @@ def route_subproblems(
     samples: int = 0,
     deadline: Deadline | None = None,
     seed: int = 0,
+    starts: int = 1,
 ) -> list[RoutedSubproblem]:
     """Route every sub-problem, in input order.
 
@@ -127,12 +128,17 @@ def route_subproblems(
     pomo
         Best of the 8 symmetric greedy rollouts (POMO-8) instead of one greedy rollout.
     batch_size
-        Sub-problems per network batch (each is 8 rollouts under ``pomo``).
+        Sub-problems per network batch (each is 8 rollouts under ``pomo``), divided by ``starts``.
     samples, deadline, seed
         After the greedy / POMO-8 pass, about ``samples`` sampled rollouts per sub-problem (in
         batched rounds, a multiple of 8: each symmetry alike; seeded by ``seed``) replace a route
         they beat; no round starts that ``deadline`` would not leave time for at the measured
         speed of the last one (None: all rounds run). 0 samples: none.
+    starts
+        POMO's multiple starts: after the greedy (or POMO-8) pass, every rollout is made again from
+        each of the ``starts`` most probable first actions and the best is kept (:func:`.decode.rollout`);
+        a batch whose one-start pass, times ``starts``, does not fit ``deadline`` keeps its one-start
+        routes. 1 (default): one start.
     """
     device = next(policy.parameters()).device
     views = NUM_SYMMETRIES if pomo else 1
@@ -140,14 +146,20 @@ def route_subproblems(
     generator = torch.Generator(device).manual_seed(seed)
     # 1. Sort by size so that each padded batch holds sub-problems of similar size.
     order = sorted((i for i, s in enumerate(subs) if s.targets.size), key=lambda i: subs[i].targets.size)
-    for start in range(0, len(order), batch_size):
-        chunk = order[start : start + batch_size]
-        # 2. One batched decode (greedy; POMO: the best of the augmented copies).
+    per_batch = max(1, batch_size // starts)  # the same rows per network batch whatever ``starts`` is
+    for start in range(0, len(order), per_batch):
+        chunk = order[start : start + per_batch]
+        # 2. One batched decode (greedy; POMO: the best of the augmented copies), then POMO's multiple
+        #    starts where the deadline leaves ``starts`` times that pass's time (its first start is
+        #    the same rollout again, so the result can only improve).
         plain = build_batch([normalise(subs[i]) for i in chunk]).to(device)
         batch = augment(plain, views)
+        tic = time.perf_counter()
         result = policy(batch, Greedy())
         if pomo:
             result = best_of(result, views)
+        if starts > 1 and (deadline is None or deadline.left() > starts * (time.perf_counter() - tic)):
+            result = _better(result, best_of(policy(batch, Greedy(), starts), views * starts))
         # 3. Optional sampling rounds: each samples every sub-problem under each symmetry ``copies``
         #    times and keeps the best where it beats the route so far. The first round is small;
         #    later ones are sized from the measured time per copy to fit the deadline (at most
@@ -196,12 +208,17 @@ class TransformerRouter:
     samples
         Sampled rollouts per sub-problem after the greedy / POMO-8 pass, kept where they beat it
         (:func:`route_subproblems`); they stop at ``time_limit``. 0 (default): none.
+    starts
+        POMO's multiple starts: each greedy / POMO-8 rollout is made again from the ``starts`` most
+        probable first targets and the best kept, where ``time_limit`` leaves time for it
+        (:func:`route_subproblems`). 1 (default): one.
 
     Notes
     -----
-    Without ``samples`` decoding is deterministic, so ``seed`` is unused, and ``time_limit``
-    is not enforced (one greedy pass takes milliseconds per sub-problem); with them the same
-    seed gives the same routes when every round fits the time limit.
+    Without ``samples`` decoding is deterministic, so ``seed`` is unused; ``time_limit`` decides
+    only whether the multiple starts and the sampling rounds run (the one-start pass takes
+    milliseconds per sub-problem and always runs). With samples the same seed gives the same
+    routes when every round fits the time limit.
     """
 
     name: str = "trans"
@@ -211,10 +228,11 @@ class TransformerRouter:
     batch_size: int = 512
     num_threads: int = 0
     samples: int = 0
+    starts: int = 1
 
     def __post_init__(self) -> None:
-        if self.batch_size < 1 or self.num_threads < 0 or self.samples < 0:
-            raise ValueError("batch_size must be positive, num_threads and samples >= 0.")
+        if self.batch_size < 1 or self.num_threads < 0 or self.samples < 0 or self.starts < 1:
+            raise ValueError("batch_size and starts must be positive, num_threads and samples >= 0.")
 
     def _policy(self) -> RoutingPolicy:
         if self.num_threads:
@@ -230,7 +248,9 @@ class TransformerRouter:
     ) -> list[tuple[int, ...]]:
         """One route per ``(uav, targets)`` job, in job order, from one batched pass."""
         subs = [Subproblem(instance, uav, np.unique(np.asarray(t, dtype=np.int64))) for uav, t in jobs]
-        samples = self.samples if time_limit > 0 else 0  # no time: the greedy / POMO-8 pass only
-        deadline = Deadline(time_limit) if samples else None
-        routed = route_subproblems(subs, self._policy(), self.pomo, self.batch_size, samples, deadline, seed)
+        # No time: the one-start greedy / POMO-8 pass only.
+        samples, starts = (self.samples, self.starts) if time_limit > 0 else (0, 1)
+        deadline = Deadline(time_limit) if samples or starts > 1 else None
+        policy = self._policy()
+        routed = route_subproblems(subs, policy, self.pomo, self.batch_size, samples, deadline, seed, starts)
         return [r.route for r in routed]

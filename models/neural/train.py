@@ -34,7 +34,7 @@ from torch.nn.parallel import DistributedDataParallel
 from .augment import augment
 from .checkpoint import Checkpoint, load_weights, save_weights
 from .config import RouterPhase, RouterTrainConfig
-from .decode import Greedy, Sampling
+from .decode import Greedy, Sampling, best_of
 from .device import resolve_device
 from .features import Subproblem, SubproblemBatch, build_batch, normalise
 from .policy import RoutingPolicy
@@ -71,11 +71,13 @@ class TrainResult(RunResult):
 
 
 @torch.inference_mode()
-def evaluate_greedy(policy: RoutingPolicy, batch: SubproblemBatch) -> float:
-    """Mean greedy reward (normalised objective) over a batch, scored in chunks."""
+def evaluate_greedy(policy: RoutingPolicy, batch: SubproblemBatch, starts: int = 1) -> float:
+    """Mean greedy reward (normalised objective) over a batch, scored in chunks; with ``starts`` > 1 each
+    row's best greedy rollout from its ``starts`` most probable first targets (POMO's multiple starts)."""
     policy.eval()
     rewards = [
-        policy(_rows(batch, start, start + _VAL_CHUNK), Greedy()).reward for start in range(0, batch.size, _VAL_CHUNK)
+        best_of(policy(_rows(batch, start, start + _VAL_CHUNK), Greedy(), starts), starts).reward
+        for start in range(0, batch.size, _VAL_CHUNK)
     ]
     policy.train()
     return float(torch.cat(rewards).mean())
@@ -104,6 +106,7 @@ def pomo_step(
     max_grad_norm: float,
     generator: torch.Generator,
     length_weight: float = 1.0,
+    starts: int = 1,
 ) -> float:
     """One POMO step of Eq. (34) on the sub-problems of ``parts``; returns their mean sampled objective.
 
@@ -111,10 +114,13 @@ def pomo_step(
     (less padding when the parts are size-sorted chunks, :func:`size_chunks`); the parts' gradients
     sum to the step over all ``sum(len(parts)) * views`` rollouts, then the norm is clipped at
     ``max_grad_norm`` and the optimiser steps. ``length_weight`` shapes the training reward only
-    (:func:`training_reward`); the returned objective is the instance's (weight 1).
+    (:func:`training_reward`); the returned objective is the instance's (weight 1). ``starts`` > 1
+    makes each of those rollouts from each of the policy's ``starts`` most probable first targets
+    (POMO's multiple starts, :func:`.decode.rollout`), all ``views * starts`` sharing one baseline.
     """
     device = next(model.parameters()).device
-    rollouts = sum(len(part) for part in parts) * views
+    group = views * starts
+    rollouts = sum(len(part) for part in parts) * group
     optimizer.zero_grad(set_to_none=True)
     total = 0.0
     for index, part in enumerate(parts):
@@ -123,8 +129,8 @@ def pomo_step(
         sync = index == len(parts) - 1 or not isinstance(model, DistributedDataParallel)
         # Not ``sync`` only under DDP (the isinstance above), which mypy does not carry through ``sync``.
         with contextlib.nullcontext() if sync else cast(DistributedDataParallel, model).no_sync():
-            result = model(batch, Sampling(generator))
-            shaped = training_reward(result, batch, length_weight).view(len(part), views)  # [part, aug]
+            result = model(batch, Sampling(generator), starts)
+            shaped = training_reward(result, batch.repeat(starts), length_weight).view(len(part), group)  # [part, a*s]
             reinforce_loss(shared_baseline(shaped), result.log_prob, rollouts).backward()
         total += float(result.reward.sum())
     clip_and_step(optimizer, model.parameters(), max_grad_norm)
@@ -200,11 +206,11 @@ class RouterTask(TaskBase):
         generator = torch.Generator(self.device).manual_seed(int(rng.integers(2**62)))
         parts = size_chunks(subs, config.chunks)
         return pomo_step(self.model, self.optimizer, parts, config.num_augmentations, config.max_grad_norm,
-                         generator, config.length_weight)  # fmt: skip
+                         generator, config.length_weight, config.starts)  # fmt: skip
 
     def validate(self) -> float:
-        """Mean greedy reward on the validation batch."""
-        return evaluate_greedy(self.policy, self.val_batch)
+        """Mean greedy reward on the validation batch (best of ``starts`` first targets per sub-problem)."""
+        return evaluate_greedy(self.policy, self.val_batch, self.config.starts)
 
     def improved(self) -> None:
         """Nothing to do: POMO's baseline is shared within the step."""

@@ -3,7 +3,8 @@
 Names follow the paper's factorial design (Section 5.2): ``<allocation>+<routing>``
 with allocation in {random, kmeans} and routing in {alns, ortools, trans, trans-greedy}
 (``trans`` is the learned Transformer router of :mod:`models.neural` with POMO-8
-inference, ``trans-greedy`` the same network decoding one greedy rollout), plus
+inference from :data:`ROUTER_STARTS` first targets, ``trans-greedy`` the same network
+decoding one greedy rollout), plus
 ``pyvrp`` (the whole problem solved jointly) as the strong reference, the learned
 allocators (``greedy+trans``, ``mcts+trans``), the large-mission planners and baselines.
 
@@ -29,6 +30,7 @@ from .base import VIRTUAL_AGENT, Allocator, Deadline, Planner, Router
 __all__ = [
     "ALLOCATION_POLISH",
     "MCTS_POLISH",
+    "ROUTER_STARTS",
     "VIRTUAL_AGENT",
     "Allocator",
     "Deadline",
@@ -275,14 +277,22 @@ def _ortools(models: LearnedModels) -> Router:
     return ORToolsRouter()
 
 
+#: POMO's multiple starts of the ``trans`` router (POMO-8 from each of the 16 most probable first targets):
+#: K = 1, N = 40 96.6 % of PyVRP against 93.0 % with one start; 8 starts 95.8 %, 32 no more than 16
+#: (docs/bench/router.md, "Multiple starts"). ``trans-greedy`` stays one greedy rollout.
+ROUTER_STARTS = 16
+
+
 def _trans(pomo: bool) -> Callable[[LearnedModels], Router]:
-    """The learned router (POMO-8, or one greedy rollout) with the router weights of ``models``."""
+    """The learned router (POMO-8 from :data:`ROUTER_STARTS` first targets, or one greedy rollout) with the
+    router weights of ``models``."""
 
     def build(models: LearnedModels) -> Router:
         from ..neural import TransformerRouter
 
         name = "trans" if pomo else "trans-greedy"
-        return TransformerRouter(name=name, pomo=pomo, weights=models.router, device=models.device)
+        starts = ROUTER_STARTS if pomo else 1
+        return TransformerRouter(name=name, pomo=pomo, weights=models.router, device=models.device, starts=starts)
 
     return build
 
