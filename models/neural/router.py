@@ -95,6 +95,10 @@ def decode_routes(actions: torch.Tensor, subs: Sequence[Subproblem]) -> list[tup
 #: Rows of the first and of the largest sampling round (sub-problems x symmetries x copies); 512
 #: rows are about what one batched decode handles at full speed on a CPU.
 _FIRST_ROUND_ROWS, _SAMPLE_ROWS = 64, 512
+#: The multiple starts' pass costs about this share of one one-start pass per start (it encodes once and
+#: decodes ``starts`` times): measured 0.14-0.23 at 16 starts and 0.26-0.38 at 4 (POMO-8, K = 1, N = 40 to
+#: K = 10, N = 1000, 1 thread); the deadline check takes 1 + 0.25 x starts one-start passes.
+_START_COST = 0.25
 
 
 def _better(best: Rollout, other: Rollout) -> Rollout:
@@ -137,8 +141,8 @@ def route_subproblems(
     starts
         POMO's multiple starts: after the greedy (or POMO-8) pass, every rollout is made again from
         each of the ``starts`` most probable first actions and the best is kept (:func:`.decode.rollout`);
-        a batch whose one-start pass, times ``starts``, does not fit ``deadline`` keeps its one-start
-        routes. 1 (default): one start.
+        a batch whose multi-start pass, estimated from its one-start pass, does not fit ``deadline``
+        keeps its one-start routes. 1 (default): one start.
     """
     device = next(policy.parameters()).device
     views = NUM_SYMMETRIES if pomo else 1
@@ -150,15 +154,16 @@ def route_subproblems(
     for start in range(0, len(order), per_batch):
         chunk = order[start : start + per_batch]
         # 2. One batched decode (greedy; POMO: the best of the augmented copies), then POMO's multiple
-        #    starts where the deadline leaves ``starts`` times that pass's time (its first start is
-        #    the same rollout again, so the result can only improve).
+        #    starts where the deadline leaves time for them at that pass's speed (their first start
+        #    is the same rollout again, so the result can only improve).
         plain = build_batch([normalise(subs[i]) for i in chunk]).to(device)
         batch = augment(plain, views)
         tic = time.perf_counter()
         result = policy(batch, Greedy())
         if pomo:
             result = best_of(result, views)
-        if starts > 1 and (deadline is None or deadline.left() > starts * (time.perf_counter() - tic)):
+        spent = time.perf_counter() - tic
+        if starts > 1 and (deadline is None or deadline.left() > (1 + _START_COST * starts) * spent):
             result = _better(result, best_of(policy(batch, Greedy(), starts), views * starts))
         # 3. Optional sampling rounds: each samples every sub-problem under each symmetry ``copies``
         #    times and keeps the best where it beats the route so far. The first round is small;
