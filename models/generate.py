@@ -8,6 +8,14 @@ beta = 0.1. The depot sits at the centre of the square.
 Test protocol: seed 2026, 100 instances per scale. Instance ``index`` of a
 set is drawn from ``numpy.random.default_rng([seed, n, k, index, dist])``,
 so it does not depend on how many instances the set holds.
+
+Regimes (:data:`REGIMES`, :func:`regime_config`) name the kinds of mission the benchmarks
+compare planners on: ``paper`` (Section 5.1: the fleet's payload binds), ``light`` (demands ten
+times lighter, q ~ U(0.005, 0.015): the range binds, not the payload), ``clustered`` (the
+clustered targets) and ``alpha0`` (alpha = 0: distance costs nothing, J is the prize less the
+balance term). ``light`` and ``alpha0`` change no draw: their mission i is ``paper`` mission i
+with every demand divided by ten, or with alpha = 0 (:func:`regime_set` names them
+``light-...`` and ``alpha0-...``).
 """
 
 from __future__ import annotations
@@ -22,16 +30,26 @@ from .problem import Instance
 __all__ = [
     "DISTRIBUTIONS",
     "PAPER_SEED",
+    "REGIMES",
     "GeneratorConfig",
     "TargetDistribution",
     "check_range",
     "generate",
     "generate_set",
+    "regime_config",
+    "regime_set",
 ]
 
 #: The paper's test seed (Section 5.1).
 PAPER_SEED = 2026
 DISTRIBUTIONS = ("uniform", "clustered")
+#: The benchmark regimes: each one's changes to the paper's distribution (see the module docstring).
+REGIMES: dict[str, dict] = {
+    "paper": {},
+    "light": {"demand": (0.005, 0.015)},
+    "clustered": {"distribution": "clustered"},
+    "alpha0": {"alpha": 0.0},
+}
 
 
 def check_range(name: str, pair: tuple[float, float], low: float = 0.0) -> tuple[float, float]:
@@ -115,6 +133,14 @@ def _coordinates(config: GeneratorConfig, rng: np.random.Generator) -> np.ndarra
     return np.clip(xy, 0.0, 1.0)
 
 
+def regime_config(regime: str, **fields) -> GeneratorConfig:
+    """The :class:`GeneratorConfig` of ``regime`` (a key of :data:`REGIMES`) with ``fields`` set
+    (``num_targets``, ``num_uavs``, ...); the regime's own changes win over ``fields``."""
+    if regime not in REGIMES:
+        raise ValueError(f"regime must be one of {', '.join(REGIMES)}, got {regime!r}.")
+    return GeneratorConfig(**{**fields, **REGIMES[regime]})
+
+
 def generate(config: GeneratorConfig, rng: np.random.Generator, name: str = "") -> Instance:
     """Draw one instance from the distribution ``config`` with generator ``rng``."""
     xy = _coordinates(config, rng)
@@ -132,8 +158,12 @@ def generate(config: GeneratorConfig, rng: np.random.Generator, name: str = "") 
     )
 
 
-def generate_set(config: GeneratorConfig, count: int = 100, seed: int = PAPER_SEED) -> list[Instance]:
-    """The paper's test protocol: ``count`` instances from ``seed`` (default 100 and 2026)."""
+def generate_set(config: GeneratorConfig, count: int = 100, seed: int = PAPER_SEED, label: str = "") -> list[Instance]:
+    """The paper's test protocol: ``count`` instances from ``seed`` (default 100 and 2026).
+
+    Instance names read ``<label>-n<N>-k<K>-s<seed>-<index>``; ``label`` defaults to the
+    distribution (``uniform``, ``clustered``), and a regime's name goes there for the others.
+    """
     if count < 0:
         raise ValueError("count must be >= 0.")
     dist_id = DISTRIBUTIONS.index(config.distribution)
@@ -142,7 +172,15 @@ def generate_set(config: GeneratorConfig, count: int = 100, seed: int = PAPER_SE
         generate(
             config,
             np.random.default_rng([seed, n, k, index, dist_id]),
-            name=f"{config.distribution}-n{n}-k{k}-s{seed}-{index:03d}",
+            name=f"{label or config.distribution}-n{n}-k{k}-s{seed}-{index:03d}",
         )
         for index in range(count)
     ]
+
+
+def regime_set(regime: str, num_targets: int, num_uavs: int, count: int, seed: int = PAPER_SEED) -> list[Instance]:
+    """:func:`generate_set` of :func:`regime_config`; ``paper`` and ``clustered`` missions keep their
+    distribution's names (``uniform-...``, ``clustered-...``), the others are named after the regime."""
+    config = regime_config(regime, num_targets=num_targets, num_uavs=num_uavs)
+    label = "" if set(REGIMES[regime]) <= {"distribution"} else regime
+    return generate_set(config, count, seed, label)

@@ -163,14 +163,21 @@ def test_auto_switches_to_decompose_at_its_threshold():
     assert AutoPlanner(workers=2).choose(mission(1000, 20, 0)).workers == 2
 
 
-def test_auto_plan_is_the_chosen_planners_plan():
-    """Below the threshold auto returns pyvrp's plan for the seed (same work limit), labelled auto."""
+def test_auto_plan_is_the_better_of_insertion_and_warm_started_pyvrp():
+    """Below the threshold auto returns PyVRP's plan warm-started from insertion's (same work limit)
+    unless insertion's own plan has a higher J, labelled auto."""
+    from models.planners.insertion import CheapestInsertionPlanner
+
     instance = mission(30, 3, 4)
-    small = AutoPlanner(large_targets=31)
-    plan = small.solve(instance, 0.5, 3)
+    small = AutoPlanner(large_targets=31, iterations=200)
+    plan = small.solve(instance, 30.0, 3)
     assert plan.planner == "auto"
     assert isinstance(small.choose(instance), PyVRPPlanner)
     assert violations(instance, plan) == []
+    start = CheapestInsertionPlanner().solve(instance, 30.0, 3)
+    searched = PyVRPPlanner(max_iterations=200).solve(instance, 30.0, 3, initial=start)
+    best = max((searched, start), key=lambda p: evaluate(instance, p).objective)
+    assert plan.routes == best.routes
     large = AutoPlanner(large_targets=30)
     assert isinstance(large.choose(instance), DecomposePlanner)
 

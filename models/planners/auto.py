@@ -1,36 +1,56 @@
-"""``auto``: the planner that measured best for a mission of this size.
+"""``auto``: the default planner, built so that no kind of mission makes it collapse.
 
-Measured on the development machine (2 cores, 10 s per mission, 5 missions per
-size; docs/benchmarks.md, "Large missions"): at N = 300, K = 6 PyVRP on the whole
-mission and the decomposition planner (:mod:`models.planners.decompose`) are level
-(each ahead on some missions), at N = 500, K = 10 the decomposition is ahead on all
-five, and at N = 1000-10000 it is ahead at every size measured, since PyVRP stalls on
-large missions. Hence ``large_targets = 500``; below it ``auto`` *is* ``pyvrp``, so it
-is exactly at PyVRP's level on the small missions (N = 80-300).
+Small missions (below ``large_targets`` targets) get a two-member portfolio:
+
+1. **Construction**: greedy cheapest insertion by the gain in J
+   (:class:`~models.planners.insertion.CheapestInsertionPlanner`; milliseconds at N = 100).
+2. **Search**: PyVRP on the whole mission, warm-started from that construction
+   (:meth:`~models.planners.pyvrp_planner.PyVRPPlanner.solve` with ``initial``), for the rest
+   of the time limit.
+3. **Choice**: the better of the two plans by the exact objective J (Eq. (1), balance term
+   included, which PyVRP does not see).
+
+Why: cold PyVRP (a random start improved by one local search) collapses on tight
+prize-dominated missions. On Chao TOP ``p4.3.b`` (alpha = 0, three UAVs, tmax 20) it collects 12
+at 3 s where insertion alone collects the best known 38: its penalty search never gets back to
+the few feasible tours. Warm-started from insertion's plan it starts from a feasible solution and
+keeps the best feasible one, so it returns 38; measured figures in docs/benchmarks.md ("A
+default planner that never collapses").
+
+Large missions (from ``large_targets`` on) go to the decomposition planner
+(:mod:`models.planners.decompose`), since PyVRP on the whole mission stalls there (measured at
+N = 500-10000, docs/benchmarks.md, "Large missions"). Insertion is no safety net there: at
+N = 3000, K = 40 it takes about 9 s and reaches J 975 where decompose reaches about 1110.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from ..problem import Instance, Plan
-from .base import Planner
+from .base import Deadline, Planner
 
 __all__ = ["AutoPlanner"]
 
 
 @dataclass(frozen=True)
 class AutoPlanner:
-    """PyVRP for small missions, decomposition for large ones.
+    """Insertion then warm-started PyVRP for small missions, decomposition for large ones.
 
     Parameters
     ----------
     name
         Registry name of the planner.
     large_targets
-        Missions with at least this many targets go to ``decompose``; smaller ones to
-        ``pyvrp``. Must be >= 1.
+        Missions with at least this many targets go to ``decompose``; smaller ones to the
+        insertion + PyVRP portfolio. Must be >= 1.
+    construction_share
+        Most of the time limit the insertion construction of a small mission may take, in
+        (0, 1); it stops early with a feasible partial plan (it needs 0.01 s at N = 100).
+    iterations
+        PyVRP's iterated-local-search iterations on a small mission (its work limit: with the clock
+        not binding, the plan is the same for a seed); ``None``: the clock alone stops it.
     workers
         Worker processes of ``decompose`` (see
         :class:`~models.planners.decompose.DecomposePlanner`). Must be >= 1.
@@ -40,25 +60,47 @@ class AutoPlanner:
 
     name: str = "auto"
     large_targets: int = 500
+    construction_share: float = 0.2
+    iterations: int | None = None
     workers: int = 1
     on_progress: Callable[[str, float | None], None] | None = None
 
     def __post_init__(self) -> None:
         if self.large_targets < 1:
             raise ValueError("large_targets must be >= 1.")
+        if not 0 < self.construction_share < 1:
+            raise ValueError("construction_share must be in (0, 1).")
         if self.workers < 1:
             raise ValueError("workers must be >= 1.")
 
     def choose(self, instance: Instance) -> Planner:
-        """The planner for ``instance``: ``decompose`` from ``large_targets`` targets on, else ``pyvrp``."""
+        """The search planner for ``instance``: ``decompose`` from ``large_targets`` targets on, else ``pyvrp``."""
         if instance.num_targets >= self.large_targets:
             from .decompose import DecomposePlanner
 
             return DecomposePlanner(workers=self.workers, on_progress=self.on_progress)
         from .pyvrp_planner import PyVRPPlanner
 
-        return PyVRPPlanner()
+        return PyVRPPlanner(max_iterations=self.iterations)
 
     def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
-        """The chosen planner's plan (labelled ``auto``), within ``time_limit`` seconds."""
-        return replace(self.choose(instance).solve(instance, time_limit, seed), planner=self.name)
+        """A feasible plan within ``time_limit`` seconds (wall clock, every member included), labelled ``auto``."""
+        deadline = Deadline(time_limit)
+        search = self.choose(instance)
+        from .pyvrp_planner import PyVRPPlanner
+
+        if not isinstance(search, PyVRPPlanner) or instance.num_targets == 0:
+            return Plan(search.solve(instance, time_limit, seed).routes, self.name, deadline.elapsed())
+        from .insertion import CheapestInsertionPlanner
+        from .subproblems import PlanState
+
+        # 1. Construction: feasible, deterministic, and the fallback if the search does worse.
+        start = CheapestInsertionPlanner().solve(instance, self.construction_share * time_limit, seed)
+        # 2. Search: PyVRP from that plan, for what is left (it keeps its best feasible solution).
+        left = deadline.left()
+        plans = [start]
+        if left > 0:
+            plans.insert(0, search.solve(instance, left, seed, initial=start))
+        # 3. Choice by the exact J (ties: the search's plan, listed first).
+        best = max(plans, key=lambda plan: PlanState(instance, plan).objective())
+        return Plan(best.routes, self.name, deadline.elapsed())
