@@ -285,6 +285,14 @@ def _cmd_teacher(args) -> None:
 
 
 def _cmd_export(args) -> None:
+    if args.format is not None:
+        from .export_cli import export_mission
+
+        for path in export_mission(args.model, args.format, args.output, args.uav):
+            print(f"wrote {path}")
+        return
+    if args.model not in ("router", "cact"):
+        raise CliError(f"export: '{args.model}' is neither router nor cact; a mission file needs --format")
     which = "latest" if args.latest else "best"
     run = args.run or f"out/{args.model}_run"
     if args.model == "router":
@@ -530,8 +538,24 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_teacher)
 
-    p = sub.add_parser("export", help="write a training run's checkpoint as shipped weights + manifest")
-    p.add_argument("model", choices=("router", "cact"), help="router, or cact (the allocator of a C-ACT run)")
+    p = sub.add_parser(
+        "export",
+        help="write a training run's checkpoint as shipped weights + manifest (router | cact), or a mission's "
+        "flight files (MISSION --format plan|waypoints|kml|gpx)",
+    )
+    p.add_argument(
+        "model",
+        metavar="router|cact|MISSION",
+        help="router, or cact (the allocator of a C-ACT run); with --format: a mission JSON as GET "
+        "/missions/{id} answers it (request and summary)",
+    )
+    p.add_argument(
+        "--format",
+        choices=("plan", "waypoints", "kml", "gpx"),
+        help="write the mission's flight files: plan / waypoints one per UAV that flies, kml / gpx one file",
+    )
+    p.add_argument("-o", "--output", default=".", help="with --format: folder for the files (default .)")
+    p.add_argument("--uav", help="with --format plan|waypoints: only this UAV")
     p.add_argument("--run", help="run folder (default out/<model>_run)")
     p.add_argument("--weights", help="weights file (default weights/router.pt or weights/allocator.pt)")
     p.add_argument("--router-weights", help="cact only: also write the run's Phase III router here")

@@ -143,6 +143,27 @@ class Settings(BaseSettings):
         "(and work only on the process that made them).",
     )
     share_ttl_s: int = Field(default=86400, gt=0, le=30 * 86400, description="Lifetime of a map share link, s.")
+    flight_ceiling_m: float = Field(
+        default=120.0,
+        gt=0,
+        le=10_000,
+        description="Highest altitude above the take-off point a mission's flight settings may ask for, m (the EU "
+        "open category's 120 m; raise it only where the operation is authorised higher).",
+    )
+    flight_cruise_alt_m: float = Field(
+        default=60.0, gt=0, le=10_000, description="Default cruise altitude above the take-off point, m."
+    )
+    flight_takeoff_alt_m: float = Field(
+        default=20.0, gt=0, le=10_000, description="Default take-off altitude, m (at most the cruise altitude)."
+    )
+    flight_drop_alt_m: float = Field(
+        default=10.0, gt=0, le=10_000, description="Default altitude of a delivery, m (at most the cruise altitude)."
+    )
+    flight_payload_action: Literal["gripper", "winch", "hover"] = Field(
+        default="gripper",
+        description="Default payload action at a delivery: gripper (DO_GRIPPER release), winch (DO_WINCH lowers "
+        "the payload by the drop altitude, winds it back after the target's service_s) or hover (no command).",
+    )
 
     @model_validator(mode="after")
     def _pool_fits_threads(self) -> Settings:

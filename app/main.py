@@ -33,7 +33,7 @@ from sqlalchemy.exc import TimeoutError as PoolTimeout
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from . import crud
-from .api.routes import admin, health, maps, missions, models
+from .api.routes import admin, docs, exports, health, maps, missions, models
 from .config import Settings, get_settings
 from .db import engine_for, make_session_factory, upgrade
 from .limits import RequestLimits
@@ -84,6 +84,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         summary="Mission planning for heterogeneous UAV fleets (LSH-TOP): WGS84 in, GeoJSON routes out.",
         version="0.1.0",
         lifespan=lifespan,
+        docs_url=None,  # served by app.api.routes.docs from the vendored assets in /static
+        redoc_url=None,
     )
     cfg = settings or get_settings()
     app.state.settings = cfg
@@ -97,7 +99,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(PoolTimeout, _unavailable)
     app.add_exception_handler(crud.Overloaded, _overloaded)
     app.add_exception_handler(StarletteHTTPException, _http_error)  # type: ignore[arg-type]
-    for module in (health, missions, maps, models, admin):
+    for module in (health, missions, maps, exports, models, admin, docs):
         app.include_router(module.router)
     app.mount("/static", StaticFiles(directory=Path(__file__).parent / "static"), name="static")
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]  # FastAPI's documented way to extend the schema

@@ -9,8 +9,13 @@ Leaflet from ``static_prefix`` and, only if ``tile_url`` is set, the basemap til
 the map is drawn on a blank background, fitted to the mission.
 
 For tests and monitoring the page reports what it drew on ``<body>``: ``data-routes``,
-``data-targets``, ``data-zones``, ``data-errors`` (script and resource errors, ``|``-separated)
-and ``data-ready="1"`` once drawn; the same counts are in ``window.uavplanMap``.
+``data-targets``, ``data-zones``, ``data-downloads`` (links in the download menu), ``data-errors``
+(script and resource errors, ``|``-separated) and ``data-ready="1"`` once drawn; the same counts
+are in ``window.uavplanMap``.
+
+With ``downloads`` the page has a download menu (bottom left): per UAV its autopilot mission
+(``.plan``, ``.waypoints``), and the mission's KML, GPX (and GeoJSON); each link is an
+``<a download data-uav=... data-format=...>``.
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ def map_html(
     static_prefix: str,
     title: str = "Mission map",
     tile_attribution: str = "",
+    downloads: dict | None = None,
 ) -> str:
     """The page for one mission.
 
@@ -65,11 +71,19 @@ def map_html(
         The page title (escaped).
     tile_attribution
         Attribution shown for the tiles (plain text, escaped by Leaflet's caller here).
+    downloads
+        The download menu: ``{"uavs": {uav_id: [[format, url], ...]}, "mission": [[format, url], ...]}``
+        (:func:`app.api.routes.exports.download_links`); None: no menu.
     """
     if feature_collection.get("type") != "FeatureCollection":
         raise ValueError("feature_collection must be a GeoJSON FeatureCollection.")
     prefix = html.escape(static_prefix.rstrip("/"), quote=True)
-    options = {"tileUrl": tile_url, "attribution": html.escape(tile_attribution), "palette": list(PALETTE)}
+    options = {
+        "tileUrl": tile_url,
+        "attribution": html.escape(tile_attribution),
+        "palette": list(PALETTE),
+        "downloads": downloads,
+    }
     return _PAGE.format(
         title=html.escape(title),
         prefix=prefix,
@@ -100,10 +114,11 @@ html, body, #map {{ height: 100%; margin: 0; }}
 #map {{ background: #f7f7f4; }}
 .legend {{ background: #fff; padding: 6px 10px; font: 13px/1.5 sans-serif; border-radius: 4px;
   box-shadow: 0 1px 4px rgba(0,0,0,.3); }}
+.downloads a {{ margin-right: 6px; }}
 .legend i {{ display: inline-block; width: 14px; height: 14px; margin-right: 6px; vertical-align: -2px; }}
 </style>
 </head>
-<body data-routes="0" data-targets="0" data-zones="0" data-errors="" data-ready="0">
+<body data-routes="0" data-targets="0" data-zones="0" data-downloads="0" data-errors="" data-ready="0">
 <div id="map"></div>
 <script type="application/json" id="mission-data">{data}</script>
 <script type="application/json" id="map-options">{options}</script>
@@ -191,10 +206,33 @@ _SCRIPT = r"""
     return div;
   };
   legend.addTo(map);
+  drawn.downloads = 0;
+  if (opts.downloads) {
+    var menu = L.control({position: "bottomleft"});
+    menu.onAdd = function () {
+      var div = L.DomUtil.create("div", "legend downloads");
+      function links(items, uav) {
+        return items.map(function (item) {
+          drawn.downloads += 1;
+          return '<a href="' + esc(item[1]) + '" download data-format="' + esc(item[0]) + '"' +
+            (uav === null ? "" : ' data-uav="' + esc(uav) + '"') + ">" + esc(item[0]) + "</a>";
+        }).join("");
+      }
+      var rows = Object.keys(opts.downloads.uavs || {}).map(function (uav) {
+        return "<b>" + esc(uav) + "</b> " + links(opts.downloads.uavs[uav], uav);
+      });
+      rows.push("<b>All routes</b> " + links(opts.downloads.mission || [], null));
+      div.innerHTML = "<b>Download</b><br>" + rows.join("<br>");
+      L.DomEvent.disableClickPropagation(div);
+      return div;
+    };
+    menu.addTo(map);
+  }
   window.uavplanMap = drawn;
   document.body.dataset.routes = drawn.routes;
   document.body.dataset.targets = drawn.targets;
   document.body.dataset.zones = drawn.zones;
+  document.body.dataset.downloads = drawn.downloads;
   document.body.dataset.ready = "1";
 })();
 """

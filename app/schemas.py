@@ -29,6 +29,7 @@ __all__ = [
     "ApiKeyPublic",
     "ApiKeysPublic",
     "ErrorCode",
+    "FlightSettings",
     "LonLat",
     "Message",
     "MissionCreate",
@@ -41,6 +42,7 @@ __all__ = [
     "ModelVersionPublic",
     "ModelVersionRef",
     "ModelVersionsPublic",
+    "PayloadAction",
     "Readiness",
     "ReplanCreate",
     "RetrainCreate",
@@ -79,6 +81,12 @@ MAX_ZONES = 200
 MAX_ZONE_VERTICES = 20_000
 #: The largest clearance kept from a no-fly zone, metres.
 MAX_MARGIN_M = 5000.0
+#: The highest altitude a flight setting may name, m; the service's FLIGHT_CEILING_M (120 m) is the bound in force.
+MAX_FLIGHT_ALT_M = 10_000.0
+#: The fastest UAV speed accepted, km/h.
+MAX_SPEED_KMH = 1000.0
+#: The longest service time at a target accepted, seconds (a day).
+MAX_SERVICE_S = 86_400.0
 Status = Literal["queued", "running", "done", "failed"]
 #: A training run can also be cancelled (DELETE /admin/training-runs/{id}).
 RunStatus = Literal["queued", "running", "done", "failed", "cancelled"]
@@ -126,6 +134,37 @@ class Target(LonLat):
     demand: float = Field(
         default=0.0, ge=0, le=MAX_AMOUNT, description="Payload it needs, in the fleet's capacity unit (e.g. kg)."
     )
+    service_s: float | None = Field(
+        default=None,
+        ge=0,
+        le=MAX_SERVICE_S,
+        description="Seconds to hold over the target, used only by the flight exports (a NAV_LOITER_TIME); the "
+        "planners do not count it (they plan distance, not time).",
+    )
+
+
+#: What a UAV does at a delivery (a target with a demand): release its gripper, lower the payload by
+#: winch, or only hover at the drop altitude.
+PayloadAction = Literal["gripper", "winch", "hover"]
+
+
+class FlightSettings(BaseModel):
+    """How the flight exports (QGroundControl .plan, .waypoints, KML) fly a route: altitudes above the
+    take-off point (m) and the payload action. A field left out takes the UAV's, then the mission's,
+    then the service's default (FLIGHT_*); every altitude is at most FLIGHT_CEILING_M (120 m by
+    default), take-off and drop altitudes at most the cruise altitude (a 422 otherwise)."""
+
+    model_config = _STRICT
+    cruise_alt_m: float | None = Field(
+        default=None, gt=0, le=MAX_FLIGHT_ALT_M, description="Altitude of the legs, m above the take-off point."
+    )
+    takeoff_alt_m: float | None = Field(
+        default=None, gt=0, le=MAX_FLIGHT_ALT_M, description="Altitude NAV_TAKEOFF climbs to, m."
+    )
+    drop_alt_m: float | None = Field(
+        default=None, gt=0, le=MAX_FLIGHT_ALT_M, description="Altitude of a delivery over its target, m."
+    )
+    payload_action: PayloadAction | None = Field(default=None, description="gripper, winch or hover.")
 
 
 class UAVIn(BaseModel):
@@ -144,6 +183,14 @@ class UAVIn(BaseModel):
     )
     start: LonLat | None = Field(default=None, description="Start base; default the depot.")
     end: LonLat | None = Field(default=None, description="End base; default the depot.")
+    speed_kmh: float | None = Field(
+        default=None,
+        gt=0,
+        le=MAX_SPEED_KMH,
+        description="Ground speed, km/h, used only by the flight exports (a DO_CHANGE_SPEED); the planners do "
+        "not use it.",
+    )
+    flight: FlightSettings | None = Field(default=None, description="This UAV's flight settings over the mission's.")
 
 
 def _unique_ids(items: list, what: str) -> list:
@@ -196,6 +243,9 @@ class MissionCreate(BaseModel):
     )
     no_fly_margin_m: float = Field(
         default=50.0, ge=0, le=MAX_MARGIN_M, description="Clearance kept from every no-fly zone, metres."
+    )
+    flight: FlightSettings | None = Field(
+        default=None, description="Flight settings of the exports (.plan, .waypoints, KML); default the service's."
     )
     callback_url: str | None = Field(
         default=None,

@@ -19,6 +19,7 @@ from ...mapview import map_html
 from ...schemas import Message, Timestamp, epoch_time
 from ...share_tokens import check_share_token, make_share_token
 from ..deps import BearerDep, ClientDep, SessionDep, SettingsDep, require_client
+from .exports import download_links
 from .missions import _NOT_FOUND, COMMON, MissionId, finished_geojson
 
 router = APIRouter(tags=["maps"])
@@ -61,8 +62,18 @@ def read_map(
         static_prefix=request.scope.get("root_path", "") + "/static",
         title=f"Mission {mission.id}",
         tile_attribution=settings.map_tile_attribution,
+        downloads=download_links(request, mission.id, _flying(collection), token if shared else None),
     )
     return HTMLResponse(page, headers={"Referrer-Policy": "no-referrer", "Cache-Control": "private, no-store"})
+
+
+def _flying(collection: dict) -> list[str]:
+    """The ids of the UAVs with a route in a mission's FeatureCollection, in fleet order."""
+    return [
+        f["properties"]["uav_id"]
+        for f in collection["features"]
+        if "uav_id" in f["properties"] and f["properties"].get("targets")
+    ]
 
 
 @router.get(

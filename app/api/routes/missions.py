@@ -63,6 +63,7 @@ def _check_limits(body: MissionCreate, settings) -> None:
         known = ", ".join(served_planners())
         errors.append((("body", "planner"), f"unknown planner '{body.planner[:60]}' (known: {known})"))
     errors += _callback_errors(body, settings) + _zone_errors(body)
+    errors += _flight_errors(body, settings)
     if errors:
         raise _invalid(errors)
 
@@ -87,6 +88,13 @@ def _callback_errors(body: MissionCreate, settings) -> list[tuple[tuple, str]]:
     except ValueError as exc:
         return [(("body", "callback_url"), str(exc))]
     return []
+
+
+def _flight_errors(body: MissionCreate, settings) -> list[tuple[tuple, str]]:
+    """Flight settings over FLIGHT_CEILING_M, or take-off / drop altitudes above the cruise altitude."""
+    from ...export import FlightDefaults, flight_errors
+
+    return flight_errors(body, FlightDefaults.of(settings))
 
 
 def _zone_errors(body: MissionCreate) -> list[tuple[tuple, str]]:

@@ -1,0 +1,179 @@
+"""Flight exports of a done mission: per UAV ``mission.plan`` and ``mission.waypoints``, and the
+mission's ``routes.kml`` and ``routes.gpx`` (:mod:`app.export`).
+
+Each answers the mission's owner (bearer key), or anyone with a valid share token of the mission
+(``?token=``, as the map page, whose download menu links here), with 404 for another client's
+mission or a UAV not in it, and 409 while the mission is not done or for a UAV that flies no route.
+A replanned mission's UAVs (``parent_id`` set) are airborne at their reported positions: their
+missions start with a waypoint there, not a take-off.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated
+from urllib.parse import quote
+
+from fastapi import APIRouter, HTTPException, Path, Query, Request, Response, status
+
+from ... import crud
+from ...export import FORMATS, ExportFormat, FlightDefaults, FlightError, NoRoute, mission_export, safe_name, uav_export
+from ...schemas import Message
+from ...share_tokens import check_share_token
+from ..deps import BearerDep, SessionDep, SettingsDep, require_client
+from .missions import _NOT_FOUND, COMMON, MissionId
+
+router = APIRouter(tags=["exports"])
+
+__all__ = ["download_links", "router"]
+
+UAVId = Annotated[str, Path(min_length=1, max_length=64, description="The UAV's id in the mission.")]
+TokenQuery = Annotated[str | None, Query(max_length=200, description="A share token from /map-link.")]
+
+
+def _answers(media_type: str, what: str) -> dict:
+    return {
+        200: {"content": {media_type: {}}, "description": what},
+        404: {"model": Message, "description": f"{_NOT_FOUND} (or the UAV is not in it)"},
+        409: {"model": Message, "description": "Mission not finished, or the UAV flies no route"},
+        **COMMON,
+    }
+
+
+def _done_mission(request: Request, session, mission_id: str, credentials, token: str | None):
+    """(mission, request, result) of a done mission the caller may read; 404 / 409 otherwise."""
+    shared = token is not None and check_share_token(token, mission_id, request.app.state.share_secret, now=time.time())
+    client = crud.ANYONE if shared else require_client(request, credentials)
+    found = crud.get_mission(session, mission_id, client)
+    if found is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, _NOT_FOUND)
+    mission, result = found
+    if result is None:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"Mission is {mission.status}, not done")
+    return mission, crud.mission_request(mission), result
+
+
+def _file(text: str, fmt: str, filename: str) -> Response:
+    disposition = f"attachment; filename=\"{safe_name(filename)}\"; filename*=UTF-8''{quote(filename, safe='')}"
+    return Response(
+        text,
+        media_type=FORMATS[fmt].media_type,
+        headers={"Content-Disposition": disposition, "Cache-Control": "private, no-store"},
+    )
+
+
+def _uav_file(request, session, settings, credentials, token, mission_id: str, uav_id: str, fmt: ExportFormat):
+    mission, body, result = _done_mission(request, session, mission_id, credentials, token)
+    try:
+        text = uav_export(
+            body, result, uav_id, fmt, FlightDefaults.of(settings), airborne=mission.parent_id is not None
+        )
+    except KeyError:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "UAV not in this mission") from None
+    except (NoRoute, FlightError) as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+    return _file(text, fmt, f"{mission.id}-{uav_id}{FORMATS[fmt].suffix}")
+
+
+@router.get(
+    "/missions/{mission_id}/uavs/{uav_id}/mission.plan",
+    response_class=Response,
+    responses=_answers(FORMATS["plan"].media_type, "The UAV's QGroundControl plan (JSON, fileType Plan)"),
+)
+def read_uav_plan(
+    mission_id: MissionId,
+    uav_id: UAVId,
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    credentials: BearerDep,
+    token: TokenQuery = None,
+) -> Response:
+    """The UAV's mission as a QGroundControl ``.plan``: items with MAVLink command numbers, the home at
+    its start base, the no-fly zones as geofence exclusion polygons, rally points at the bases."""
+    return _uav_file(request, session, settings, credentials, token, mission_id, uav_id, "plan")
+
+
+@router.get(
+    "/missions/{mission_id}/uavs/{uav_id}/mission.waypoints",
+    response_class=Response,
+    responses=_answers(FORMATS["waypoints"].media_type, "The UAV's mission as a QGC WPL 110 text file"),
+)
+def read_uav_waypoints(
+    mission_id: MissionId,
+    uav_id: UAVId,
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    credentials: BearerDep,
+    token: TokenQuery = None,
+) -> Response:
+    """The UAV's mission as ``QGC WPL 110`` (tab-separated; line 0 the home position)."""
+    return _uav_file(request, session, settings, credentials, token, mission_id, uav_id, "waypoints")
+
+
+def _mission_file(request, session, settings, credentials, token, mission_id: str, fmt: ExportFormat) -> Response:
+    mission, body, result = _done_mission(request, session, mission_id, credentials, token)
+    try:
+        text = mission_export(body, result, fmt, FlightDefaults.of(settings), f"Mission {mission.id}")
+    except FlightError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+    return _file(text, fmt, f"{mission.id}-routes{FORMATS[fmt].suffix}")
+
+
+@router.get(
+    "/missions/{mission_id}/routes.kml",
+    response_class=Response,
+    responses=_answers(FORMATS["kml"].media_type, "KML 2.2: a folder per UAV, the zones, the unserved targets"),
+)
+def read_routes_kml(
+    mission_id: MissionId,
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    credentials: BearerDep,
+    token: TokenQuery = None,
+) -> Response:
+    """Each UAV's route (at its cruise altitude) and numbered stops, the no-fly zones as polygons, and
+    the unserved targets apart."""
+    return _mission_file(request, session, settings, credentials, token, mission_id, "kml")
+
+
+@router.get(
+    "/missions/{mission_id}/routes.gpx",
+    response_class=Response,
+    responses=_answers(FORMATS["gpx"].media_type, "GPX 1.1: a route per UAV that flies"),
+)
+def read_routes_gpx(
+    mission_id: MissionId,
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    credentials: BearerDep,
+    token: TokenQuery = None,
+) -> Response:
+    """A ``<rte>`` per UAV that flies: its start, detour vertices, targets and end base."""
+    return _mission_file(request, session, settings, credentials, token, mission_id, "gpx")
+
+
+def download_links(request: Request, mission_id: str, uav_ids: list[str], token: str | None) -> dict:
+    """The map page's download menu: per UAV its ``.plan`` and ``.waypoints``, for the mission its KML,
+    GPX and (for the owner) GeoJSON; URLs with ``token`` when the page was opened with one."""
+
+    def url(name: str, **params: str) -> str:
+        found = request.url_for(name, mission_id=mission_id, **params)
+        return str(found.include_query_params(token=token) if token is not None else found)
+
+    mission = [["kml", url("read_routes_kml")], ["gpx", url("read_routes_gpx")]]
+    if token is None:  # the GeoJSON route takes a bearer key only
+        mission.append(["geojson", url("read_routes")])
+    return {
+        "uavs": {
+            uav_id: [
+                ["plan", url("read_uav_plan", uav_id=uav_id)],
+                ["waypoints", url("read_uav_waypoints", uav_id=uav_id)],
+            ]
+            for uav_id in uav_ids
+        },
+        "mission": mission,
+    }
