@@ -89,13 +89,14 @@ def _planner(get_planner, name):
 
 
 def _cmd_generate(args) -> None:
-    from models.generate import GeneratorConfig, generate_set
+    from models.generate import REGIMES, generate_set, regime_config
     from models.io import write_instance
 
-    config = GeneratorConfig(num_targets=args.targets, num_uavs=args.uavs, distribution=args.distribution)
+    config = regime_config(args.regime, num_targets=args.targets, num_uavs=args.uavs, distribution=args.distribution)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
-    for instance in generate_set(config, args.count, args.seed):
+    label = "" if set(REGIMES[args.regime]) <= {"distribution"} else args.regime
+    for instance in generate_set(config, args.count, args.seed, label):
         write_instance(instance, out / f"{instance.name}.json")
     print(f"wrote {args.count} instances to {out}/")
 
@@ -188,7 +189,7 @@ def _cmd_bench_large(args) -> None:
         if args.records:  # written after every run: a long benchmark keeps what it measured
             bench.write_csv(records, args.records)
 
-    measured, bounds = bench_large.run(limits, args.sizes, args.count, args.seed, on_run=progress)
+    measured, bounds = bench_large.run(limits, args.sizes, args.count, args.seed, on_run=progress, regime=args.regime)
     markdown = bench_large.report(measured, bounds, args.pairs)
     print(markdown)
     if args.markdown:
@@ -286,7 +287,7 @@ def _cmd_teacher(args) -> None:
 
 def _cmd_export(args) -> None:
     if args.format is not None:
-        from .export_cli import export_mission
+        from .export.files import export_mission
 
         for path in export_mission(args.model, args.format, args.output, args.uav):
             print(f"wrote {path}")
@@ -406,6 +407,14 @@ def _sizes(text: str) -> list[tuple[int, int]]:
     return sizes  # type: ignore[return-value]
 
 
+#: The regimes of models.generate.REGIMES (kept here so that `--help` needs no numpy import).
+_REGIMES = ("paper", "light", "clustered", "alpha0")
+_REGIME_HELP = (
+    "mission regime (default paper, Section 5.1): light = demands ten times lighter (the range binds), "
+    "clustered = clustered targets, alpha0 = alpha 0 (distance costs nothing)"
+)
+
+
 def _bench_kinds(bench: argparse.ArgumentParser) -> None:
     """``uavplan bench KIND``: the benchmarks that are not planners side by side on one set."""
     kinds = bench.add_subparsers(dest="kind", metavar="[KIND]", title="KIND (optional)")
@@ -418,6 +427,7 @@ def _bench_kinds(bench: argparse.ArgumentParser) -> None:
     p.add_argument("--planners", type=_names, required=True, help="as for bench: NAME or NAME@SECONDS, comma-separated")
     p.add_argument("--time-limit", type=_positive_float, default=10.0, help="seconds per run without @S (default 10)")
     p.add_argument("--seed", type=int, default=2026, help="mission and planner seed (default 2026)")
+    p.add_argument("--regime", choices=_REGIMES, default="paper", help=_REGIME_HELP)
     p.add_argument("--pairs", type=_pairs, default=[], help="Wilcoxon pairs A:B,C:D")
     p.add_argument("--markdown", help="write the tables as Markdown here")
     p.add_argument("--records", help="write every run as CSV here (rewritten after each run)")
@@ -467,6 +477,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=int, default=100, help="instances (default 100, the paper's protocol)")
     p.add_argument("--seed", type=int, default=2026, help="seed (default 2026, the paper's)")
     p.add_argument("--distribution", choices=("uniform", "clustered"), default="uniform")
+    p.add_argument("--regime", choices=_REGIMES, default="paper", help=_REGIME_HELP)
     p.add_argument("-o", "--output", required=True, help="folder for the instance JSON files")
     p.set_defaults(func=_cmd_generate)
 

@@ -20,7 +20,7 @@ from multiprocessing import get_context
 import numpy as np
 
 from .bench import Record, score
-from .generate import PAPER_SEED, GeneratorConfig, generate_set
+from .generate import PAPER_SEED, REGIMES, regime_set
 from .problem import Instance
 from .tables import factorial_table, markdown_table
 
@@ -37,23 +37,29 @@ __all__ = [
 ]
 
 
-def missions(num_targets: int, num_uavs: int, count: int, seed: int = PAPER_SEED) -> list[Instance]:
-    """``generate_set`` missions with the depot moved to a uniform random point of the unit square.
+def missions(
+    num_targets: int, num_uavs: int, count: int, seed: int = PAPER_SEED, regime: str = "paper"
+) -> list[Instance]:
+    """``regime_set`` missions with the depot moved to a uniform random point of the unit square.
 
+    ``regime`` is one of :data:`models.generate.REGIMES` (default ``paper``, Section 5.1).
     The depot of mission ``index`` is drawn by ``default_rng([seed, N, K, index, 7])``, so a
-    mission does not depend on ``count``; ``start`` and ``end`` fall back to the new depot.
+    mission does not depend on ``count`` (nor on the regime); ``start`` and ``end`` fall back
+    to the new depot.
     """
     out = []
-    config = GeneratorConfig(num_targets=num_targets, num_uavs=num_uavs)
-    for index, instance in enumerate(generate_set(config, count, seed)):
+    for index, instance in enumerate(regime_set(regime, num_targets, num_uavs, count, seed)):
         depot = np.random.default_rng([seed, num_targets, num_uavs, index, 7]).uniform(0.0, 1.0, size=2)
         out.append(instance.replace(depot=depot, start=None, end=None))
     return out
 
 
 def set_name(instance: Instance) -> str:
-    """``n<N>-k<K>``: the set a large mission is reported under."""
-    return f"n{instance.num_targets}-k{instance.num_uavs}"
+    """``n<N>-k<K>``: the set a large mission is reported under, ``<regime>-n<N>-k<K>`` for a
+    mission of another regime than ``paper`` (read from its name, as :func:`missions` names it)."""
+    size = f"n{instance.num_targets}-k{instance.num_uavs}"
+    regime = instance.name.partition("-")[0]
+    return f"{regime}-{size}" if regime in REGIMES and regime != "paper" else size
 
 
 @dataclass(frozen=True)
@@ -153,6 +159,7 @@ def run(
     count: int,
     seed: int = PAPER_SEED,
     on_run: Callable[[Measured], None] | None = None,
+    regime: str = "paper",
 ) -> tuple[list[Measured], dict[str, float]]:
     """Every planner on the :func:`missions` of every size, one fresh process at a time.
 
@@ -168,6 +175,8 @@ def run(
         Mission seed and the seed of every ``solve()``.
     on_run
         Called with each run as soon as it is measured (progress, incremental records).
+    regime
+        The missions' regime (:data:`models.generate.REGIMES`; default ``paper``).
 
     Returns
     -------
@@ -183,7 +192,7 @@ def run(
     measured: list[Measured] = []
     bounds: dict[str, float] = {}
     for num_targets, num_uavs in sizes:
-        for instance in missions(num_targets, num_uavs, count, seed):
+        for instance in missions(num_targets, num_uavs, count, seed, regime):
             bounds[instance.name] = knapsack_bound(instance)
             for name, limit in planners.items():
                 measured.append(measure(name, instance, limit, seed))

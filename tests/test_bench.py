@@ -332,6 +332,16 @@ def test_large_missions_move_the_depot_and_do_not_depend_on_count():
     assert set_name(two[0]) == "n20-k2"
 
 
+def test_large_missions_of_a_regime_keep_the_depot_and_name_their_set():
+    """A regime's large missions have the paper mission's depot and are reported as <regime>-n<N>-k<K>."""
+    from models.bench_large import missions, set_name
+
+    paper, light, clustered = (missions(20, 2, 1, seed=5, regime=r)[0] for r in ("paper", "light", "clustered"))
+    np.testing.assert_array_equal(light.depot, paper.depot)
+    np.testing.assert_allclose(light.demand, paper.demand / 10)
+    assert (set_name(light), set_name(clustered)) == ("light-n20-k2", "clustered-n20-k2")
+
+
 def test_large_run_measures_each_planner_in_a_fresh_process():
     """Each run is scored by Eq. (1) in the caller, with the peak memory of its own process, mission-major."""
     from models.bench_large import knapsack_bound, missions, report, run

@@ -52,3 +52,52 @@ def test_invalid_config_rejected(changes, message):
     """Bad generator parameters raise ValueError."""
     with pytest.raises(ValueError, match=message):
         GeneratorConfig(**changes)
+
+
+def test_regimes_change_only_what_they_name():
+    """light is paper with demands / 10 (same draws), alpha0 is paper with alpha = 0, clustered is the
+    clustered distribution; every other field stays the paper's."""
+    from models.generate import regime_set
+
+    paper, light, alpha0 = (regime_set(r, 50, 4, 2, seed=3) for r in ("paper", "light", "alpha0"))
+    clustered = regime_set("clustered", 50, 4, 2, seed=3)
+    for p, lt, a0, cl in zip(paper, light, alpha0, clustered, strict=True):
+        np.testing.assert_allclose(lt.demand, p.demand / 10)
+        assert 0.005 <= lt.demand.min() and lt.demand.max() <= 0.015
+        np.testing.assert_array_equal(lt.xy, p.xy)
+        np.testing.assert_array_equal(lt.range, p.range)
+        assert (lt.alpha, a0.alpha, a0.beta) == (0.01, 0.0, 0.1)
+        np.testing.assert_array_equal(a0.demand, p.demand)
+        np.testing.assert_array_equal(a0.prize, p.prize)
+        assert not np.array_equal(cl.xy, p.xy)
+    assert [i.name.split("-")[0] for i in (paper[0], light[0], alpha0[0], clustered[0])] == [
+        "uniform",
+        "light",
+        "alpha0",
+        "clustered",
+    ]
+    clustered_config = generate_set(GeneratorConfig(num_targets=50, num_uavs=4, distribution="clustered"), 2, 3)
+    np.testing.assert_array_equal(clustered[1].xy, clustered_config[1].xy)
+
+
+def test_unknown_regime_rejected():
+    """A regime outside REGIMES is a ValueError naming the known ones."""
+    from models.generate import regime_config
+
+    with pytest.raises(ValueError, match="regime must be one of paper, light, clustered, alpha0"):
+        regime_config("heavy", num_targets=10)
+
+
+def test_cli_generate_writes_the_regime(tmp_path):
+    """`uavplan generate --regime light` writes light missions, named after the regime; the CLI offers
+    exactly the regimes of models.generate."""
+    from app import cli
+    from models.generate import REGIMES
+    from models.io import read_instance
+
+    assert cli._REGIMES == tuple(REGIMES)
+    assert cli.main(["generate", "--targets", "20", "--uavs", "2", "--count", "1", "--regime", "light",
+                     "-o", str(tmp_path)]) == 0  # fmt: skip
+    (path,) = tmp_path.glob("*.json")
+    assert path.name == "light-n20-k2-s2026-000.json"
+    assert read_instance(path).demand.max() <= 0.015
