@@ -63,7 +63,7 @@ def test_regimes_change_only_what_they_name():
     clustered = regime_set("clustered", 50, 4, 2, seed=3)
     for p, lt, a0, cl in zip(paper, light, alpha0, clustered, strict=True):
         np.testing.assert_allclose(lt.demand, p.demand / 10)
-        assert 0.005 <= lt.demand.min() and lt.demand.max() <= 0.015
+        assert lt.demand.min() >= 0.005 and lt.demand.max() <= 0.015
         np.testing.assert_array_equal(lt.xy, p.xy)
         np.testing.assert_array_equal(lt.range, p.range)
         assert (lt.alpha, a0.alpha, a0.beta) == (0.01, 0.0, 0.1)
@@ -95,7 +95,7 @@ def test_cli_generate_writes_the_regime(tmp_path):
     from models.generate import REGIMES
     from models.io import read_instance
 
-    assert cli._REGIMES == tuple(REGIMES)
+    assert tuple(REGIMES) == cli._REGIMES
     assert cli.main(["generate", "--targets", "20", "--uavs", "2", "--count", "1", "--regime", "light",
                      "-o", str(tmp_path)]) == 0  # fmt: skip
     (path,) = tmp_path.glob("*.json")
