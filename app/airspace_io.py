@@ -33,7 +33,7 @@ import shapely
 from shapely.geometry import Polygon, shape
 from shapely.geometry.base import BaseGeometry
 
-from models.airspace import Airspace
+from models.airspace import MAX_BYTES, MAX_CORNERS, Airspace
 from models.metric import MatrixMetric
 from models.problem import Instance
 
@@ -224,12 +224,20 @@ def _projection(part: dict, where: str, circle_vertices: int) -> Polygon:
 
 
 # -- the planning frame ----------------------------------------------------------------------
-def airspace_in_frame(zones: Sequence[Zone], frame: Frame, margin_m: float) -> Airspace:
-    """The zones in ``frame``'s planning units, buffered by ``margin_m`` metres."""
+def airspace_in_frame(
+    zones: Sequence[Zone],
+    frame: Frame,
+    margin_m: float,
+    *,
+    max_corners: int = MAX_CORNERS,
+    max_bytes: float = MAX_BYTES,
+) -> Airspace:
+    """The zones in ``frame``'s planning units, buffered by ``margin_m`` metres (corner and memory
+    bounds: :class:`models.airspace.Airspace`)."""
     if not (np.isfinite(margin_m) and margin_m >= 0):
         raise ValueError("margin_m must be finite and >= 0.")
     planar = [shapely.transform(zone.geometry, frame.to_planar) for zone in zones]
-    return Airspace(planar, margin=margin_m / frame.unit_m)
+    return Airspace(planar, margin=margin_m / frame.unit_m, max_corners=max_corners, max_bytes=max_bytes)
 
 
 def to_lonlat(frame: Frame, xy: np.ndarray) -> np.ndarray:
@@ -285,16 +293,19 @@ def check_bases(airspace: Airspace, frame: Frame, zones: Sequence[Zone], bases: 
             raise ValueError(f"base {label} lies in no-fly zone {zone_id!r} (margin included).")
 
 
-def obstacle_metric(airspace: Airspace, instance: Instance) -> MatrixMetric:
+def obstacle_metric(airspace: Airspace, instance: Instance, deadline: float | None = None) -> MatrixMetric:
     """``Instance.metric`` for ``instance`` (planning units): the obstacle-avoiding distances
     over ``instance.points``, with unreachable pairs set above twice the longest range plus one,
-    so no feasible route uses them."""
-    return airspace.metric(instance.points, ceiling=2.0 * float(instance.range.max()) + 1.0)
+    so no feasible route uses them (by ``deadline``, ``time.monotonic()``, or AirspaceTooComplex)."""
+    bases = np.arange(instance.num_targets, len(instance.points))
+    return airspace.metric(
+        instance.points, ceiling=2.0 * float(instance.range.max()) + 1.0, deadline=deadline, hubs=bases
+    )
 
 
-def obstacle_dist_matrix(airspace: Airspace, instance: Instance) -> np.ndarray:
+def obstacle_dist_matrix(airspace: Airspace, instance: Instance, deadline: float | None = None) -> np.ndarray:
     """:func:`obstacle_metric` as a matrix (read-only), for ``Instance.dist_matrix``."""
-    return obstacle_metric(airspace, instance).array
+    return obstacle_metric(airspace, instance, deadline).array
 
 
 # -- ground checks ---------------------------------------------------------------------------

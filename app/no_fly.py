@@ -27,7 +27,23 @@ from .airspace_io import (
 from .geo import Frame, make_frame
 from .schemas import MissionCreate
 
-__all__ = ["MissionAirspace", "base_errors", "mission_airspace", "mission_frame", "mission_zones"]
+__all__ = ["AirspaceLimits", "MissionAirspace", "base_errors", "mission_airspace", "mission_frame", "mission_zones"]
+
+
+@dataclass(frozen=True)
+class AirspaceLimits:
+    """What preparing a mission's zones may cost: a ``share`` of its time budget, ``max_mb`` MiB of
+    distance arrays, ``max_corners`` routing corners (settings AIRSPACE_SHARE, AIRSPACE_MAX_MB,
+    AIRSPACE_MAX_CORNERS; :class:`models.airspace.Airspace`)."""
+
+    share: float = 0.5
+    max_mb: float = 1536.0
+    max_corners: int = 1500
+
+    @classmethod
+    def of(cls, settings) -> AirspaceLimits:
+        """The limits of the service's :class:`app.config.Settings`."""
+        return cls(settings.airspace_share, settings.airspace_max_mb, settings.airspace_max_corners)
 
 
 def mission_zones(request: MissionCreate) -> list[Zone]:
@@ -91,18 +107,25 @@ class MissionAirspace:
             return []
         return zone_ids_of(self.airspace, self.frame, self.zones, targets)
 
-    def dist_matrix(self, instance: Instance) -> np.ndarray:
-        """``Instance.dist_matrix``: obstacle-avoiding distances over the instance's points."""
-        return obstacle_dist_matrix(self.airspace, instance)
+    def dist_matrix(self, instance: Instance, deadline: float | None = None) -> np.ndarray:
+        """``Instance.dist_matrix``: obstacle-avoiding distances over the instance's points; raises
+        :class:`models.airspace.AirspaceTooComplex` past ``deadline`` (``time.monotonic()``)."""
+        return obstacle_dist_matrix(self.airspace, instance, deadline)
 
     def flown(self, stops: np.ndarray) -> np.ndarray:
         """The polyline flown through ``stops`` ([lon, lat], (S, 2)) around the zones, degrees."""
         return flown_lonlat(self.airspace, self.frame, stops)
 
 
-def mission_airspace(request: MissionCreate, frame: Frame) -> MissionAirspace | None:
-    """The request's zones in ``frame``, buffered by its margin; None when it has none."""
+def mission_airspace(
+    request: MissionCreate, frame: Frame, limits: AirspaceLimits | None = None
+) -> MissionAirspace | None:
+    """The request's zones in ``frame``, buffered by its margin, within ``limits``; None when it has none."""
     zones = mission_zones(request)
     if not zones:
         return None
-    return MissionAirspace(zones, frame, airspace_in_frame(zones, frame, request.no_fly_margin_m))
+    limits = limits or AirspaceLimits()
+    airspace = airspace_in_frame(
+        zones, frame, request.no_fly_margin_m, max_corners=limits.max_corners, max_bytes=limits.max_mb * 2**20
+    )
+    return MissionAirspace(zones, frame, airspace)

@@ -20,11 +20,12 @@ from models.problem import Instance, Plan, evaluate, violations
 from models.repair import repair_routes
 
 from .geo import RANGE_MARGIN, fit_ranges, geodesic_m, route_lonlat
-from .no_fly import MissionAirspace, mission_airspace, mission_frame
+from .no_fly import AirspaceLimits, MissionAirspace, mission_airspace, mission_frame
 from .schemas import MissionCreate, MissionResult, ModelVersionRef, UAVResult, UnservedReason, UnservedTarget
 
 __all__ = [
     "DEFAULT_PLANNER",
+    "AirspaceLimits",
     "VersionFile",
     "choose_planner",
     "plan_mission",
@@ -115,6 +116,7 @@ def plan_mission(
     device: str = "auto",
     queued_s: float = 0.0,
     on_progress: Callable[[str, float | None], None] | None = None,
+    airspace: AirspaceLimits | None = None,
 ) -> MissionResult:
     """Plan ``request``; every route fits its UAV's capacity and, measured geodesically, its range.
 
@@ -122,7 +124,10 @@ def plan_mission(
     planners run on ``device`` (``auto``: CUDA when available). ``queued_s``: the seconds the
     mission waited for a worker (reported in its timings). ``on_progress(phase, best_objective)``
     hears the phases (projection, planning, checks) and, from planners that report it
-    (``decompose``, ``auto``), the best objective so far.
+    (``decompose``, ``auto``), the best objective so far. ``airspace``: what preparing the no-fly
+    zones may cost (default :class:`app.no_fly.AirspaceLimits`); past it
+    :class:`models.airspace.AirspaceTooComplex` is raised (the worker fails the mission with
+    ``airspace_too_complex``).
     """
     report = on_progress or _silent
     report("projection", None)
@@ -133,9 +138,11 @@ def plan_mission(
     frame = mission_frame(request)
     instance = _planar(request, ground, frame)
     # 1b. No-fly zones: every planner's instance.dist flies around them (Instance.dist_matrix).
-    air = mission_airspace(request, frame)
+    limits = airspace or AirspaceLimits()
+    air = mission_airspace(request, frame, limits)
     if air is not None:
-        instance = instance.replace(dist_matrix=air.dist_matrix(instance))
+        deadline = time.monotonic() - (time.perf_counter() - t0) + limits.share * time_budget_s
+        instance = instance.replace(dist_matrix=air.dist_matrix(instance, deadline))
     at_hand = _at_hand(router, allocator)
     name = resolve(request.planner or DEFAULT_PLANNER, at_hand)
     spec = planner_spec(name)

@@ -5,32 +5,45 @@ Plain numpy + shapely + scipy; no planner and no neural code is imported.
 The zones (shapely Polygons / MultiPolygons in the planar frame of the mission, e.g. the one of
 :func:`app.geo.make_frame`) are buffered by ``margin`` (mitre joins: the buffer contains every
 point within ``margin`` of a zone) and merged into disjoint obstacles. A shortest path around
-polygonal obstacles is a polyline whose inner vertices are convex corners of the obstacles
-(Lozano-Pérez & Wesley 1979), so the distances are shortest paths in the *visibility graph*:
+polygonal obstacles is a polyline whose inner vertices are convex corners of the obstacles, and
+each of its legs is *tangent* to the obstacles at the corners it joins (both ring neighbours of
+the corner lie on one side of the leg's line; Lozano-Pérez & Wesley 1979, the reduced or tangent
+visibility graph). The work therefore grows with the corners and the tangent legs, not with the
+square of all vertices:
 
-1. nodes: the convex corners of the obstacles (exterior rings and the rings of holes), V of them;
-2. a segment is *free* when it meets no obstacle's interior: it must not intersect the obstacles
-   shrunk by :data:`EPS` (one vectorised prepared-polygon ``intersects`` per obstacle);
-3. corner-to-corner shortest paths ``D`` (V x V) by Dijkstra (``scipy.sparse.csgraph``);
-4. for query points p, q: ``d(p, q) = |pq|`` when pq is free, else
-   ``min_{u, v} |pu| + D[u, v] + |vq|`` over the corners u seen from p and v seen from q,
-   computed as two min-plus products in numpy.
+1. **Routing obstacles.** When the merged obstacles have more than ``max_corners`` convex corners,
+   each is simplified outward (Douglas-Peucker by a tolerance ``t``, then grown by ``t``, and
+   checked to cover the obstacle), ``t`` growing by a quarter until the corners fit. Routes then keep at most
+   ``2 t`` (:attr:`Airspace.simplified_by`) more clearance than ``margin`` asks, never less.
+   :meth:`Airspace.zone_of` (which zone a target lies in) reads the exact buffered zones.
+2. A segment is *free* when it meets no routing obstacle's interior: one prepared-polygon
+   ``intersects`` over the obstacles shrunk by :data:`EPS`, vectorised over chunks of segments.
+3. Corner-to-corner shortest paths ``D`` (V x V) by Dijkstra (``scipy.sparse.csgraph``) over the
+   free legs tangent at both ends.
+4. For query points p, q: ``d(p, q) = |pq|`` when pq is free, else
+   ``min_{u, v} |pu| + D[u, v] + |vq|`` over the corners u, v that p and q see along tangent legs
+   (a sparse sight matrix), as two min-plus products.
 
-A point inside a (buffered) obstacle sees nothing: its distances are ``inf``, as are those
-between points that no path joins (e.g. a target ringed by zones). :meth:`Airspace.metric` gives
-the distances over an instance's nodes as a :class:`models.metric.MatrixMetric` (``inf`` closed
-to a ceiling above every range), the metric the planners read through ``Instance.metric``.
+Every step checks an optional ``deadline`` (``time.monotonic()`` seconds) and the whole is refused
+up front when its arrays would pass ``max_bytes``: :class:`AirspaceTooComplex` either way, so a
+mission's airspace is prepared within its budget or fails with a clear reason, never runs unbounded.
+
+A point inside a (routing) obstacle sees nothing: its distances are ``inf``, as are those between
+points that no path joins (e.g. a target ringed by zones). :meth:`Airspace.metric` gives the
+distances over an instance's nodes as a :class:`models.metric.MatrixMetric` (``inf`` closed to a
+ceiling above every range), the metric the planners read through ``Instance.metric``.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 import shapely
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import shortest_path
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
@@ -38,13 +51,27 @@ from shapely.geometry.polygon import orient
 
 from .metric import MatrixMetric
 
-__all__ = ["EPS", "Airspace", "close_unreachable"]
+__all__ = ["EPS", "MAX_BYTES", "MAX_CORNERS", "Airspace", "AirspaceTooComplex", "close_unreachable"]
 
 #: Obstacles are shrunk by this much (planning units, relative to an extent of 1) for the
 #: "meets the interior" test, so that paths may run along an obstacle's boundary.
 EPS = 1e-9
-#: Rows of query points per chunk in the min-plus products (bounds memory to ~chunk * P * V floats).
-_CHUNK = 8
+#: Default most convex corners of the routing obstacles (the graph is V x V).
+MAX_CORNERS = 1500
+#: Default most bytes the distance arrays of one :meth:`Airspace.distance_matrix` may hold.
+MAX_BYTES = 2 * 1024**3
+#: Segments per chunk of the free-segment test (bounds the shapely lines alive at once).
+_SEGMENTS = 100_000
+#: Rows per chunk of the dense candidate tests (rows x corners booleans at once).
+_ROWS = 256
+#: Point pairs up to which every pair's leg is tested (beyond: bases and near pairs only).
+_EXACT_PAIRS = 150_000
+#: Nearest points of each point whose legs are always tested.
+_NEAR = 48
+
+
+class AirspaceTooComplex(ValueError):
+    """The zones cannot be prepared within the time or memory given (the message says which)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,10 +84,17 @@ class Airspace:
         One shapely Polygon or MultiPolygon per zone, in planning units.
     margin
         Clearance kept from every zone, in planning units (>= 0).
+    max_corners
+        Most convex corners of the routing obstacles (step 1 of the module docstring), >= 8.
+    max_bytes
+        Most bytes the arrays of one distance computation may take (refused beyond).
     """
 
     zones: Sequence[BaseGeometry]
     margin: float = 0.0
+    max_corners: int = MAX_CORNERS
+    max_bytes: float = MAX_BYTES
+    _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         zones = tuple(self.zones)
@@ -71,6 +105,10 @@ class Airspace:
                 raise ValueError(f"zone {z} is not a valid polygon ({shapely.is_valid_reason(zone)}).")
         if not (np.isfinite(self.margin) and self.margin >= 0):
             raise ValueError("margin must be finite and >= 0.")
+        if self.max_corners < 8:
+            raise ValueError("max_corners must be at least 8.")
+        if not self.max_bytes > 0:
+            raise ValueError("max_bytes must be positive.")
         object.__setattr__(self, "zones", zones)
         object.__setattr__(self, "margin", float(self.margin))
 
@@ -83,26 +121,50 @@ class Airspace:
         return tuple(z.buffer(self.margin, join_style="mitre", mitre_limit=2.0) for z in self.zones)
 
     @cached_property
-    def _obstacles(self) -> tuple[Polygon, ...]:
-        """The buffered zones merged into disjoint polygons, rings oriented (exterior CCW)."""
-        merged = shapely.union_all(list(self.buffered)) if self.zones else Polygon()
-        return tuple(orient(p, 1.0) for p in getattr(merged, "geoms", [merged]) if not p.is_empty)
-
-    @cached_property
-    def _shrunk(self) -> tuple[Polygon, ...]:
-        """The obstacles shrunk by :data:`EPS`, prepared for fast vectorised ``intersects``."""
-        eps = EPS * max(1.0, self._extent)
-        shrunk = tuple(s for s in (p.buffer(-eps, join_style="mitre") for p in self._obstacles) if not s.is_empty)
-        for s in shrunk:
-            shapely.prepare(s)
-        return shrunk
-
-    @cached_property
     def _extent(self) -> float:
-        if not self._obstacles:
+        if not self.zones:
             return 1.0
-        x0, y0, x1, y1 = MultiPolygon(list(self._obstacles)).bounds
+        x0, y0, x1, y1 = shapely.total_bounds(list(self.buffered))
         return float(max(x1 - x0, y1 - y0, 1e-12))
+
+    @cached_property
+    def _routing(self) -> tuple[tuple[Polygon, ...], float]:
+        """The obstacles routes fly around (merged, oriented, within the corner budget) and the
+        simplification tolerance that got them there (0 when none was needed)."""
+        merged = _merge(self.buffered)
+        tol, budget = 0.0, self.max_corners
+        if _count_corners(merged) <= budget:
+            return merged, tol
+        tol = 1e-4 * self._extent
+        while True:
+            # the tolerance at which plain simplification fits (cheap: a few simplifications),
+            # then the covering polygons
+            for _ in range(8):
+                count = _count_corners(shapely.simplify(list(merged), tol, preserve_topology=False))
+                if count <= 0.8 * budget or tol >= self._extent:
+                    break
+                tol = min(tol * min(max(1.25, count / (0.8 * budget)), 4.0), self._extent)
+            grown = _merge([_outward(p, tol) for p in merged])
+            if _count_corners(grown) <= budget or tol >= self._extent:
+                return grown, tol
+            tol *= 1.25
+
+    @property
+    def simplified_by(self) -> float:
+        """The outward simplification tolerance of the routing obstacles (planning units); routes keep
+        at most twice this more clearance than ``margin``."""
+        return self._routing[1]
+
+    @cached_property
+    def _shrunk(self) -> BaseGeometry | None:
+        """The routing obstacles shrunk by :data:`EPS`, one prepared geometry (None without zones)."""
+        eps = EPS * max(1.0, self._extent)
+        parts = [s for s in (p.buffer(-eps, join_style="mitre") for p in self._routing[0]) if not s.is_empty]
+        if not parts:
+            return None
+        shrunk = shapely.union_all(parts)
+        shapely.prepare(shrunk)
+        return shrunk
 
     def zone_of(self, points: np.ndarray, *, buffered: bool = True) -> np.ndarray:
         """Index of the first zone each point lies in, or -1; (P, 2) -> (P,) int.
@@ -121,87 +183,159 @@ class Airspace:
 
     # -- visibility --------------------------------------------------------------
     @cached_property
-    def corners(self) -> np.ndarray:
-        """The convex corners of the obstacles, (V, 2): the only inner vertices of shortest paths."""
-        out = [np.zeros((0, 2))]
-        for poly in self._obstacles:
+    def _corner_rings(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The convex corners (V, 2) and each one's ring neighbours before and after it (V, 2)."""
+        out: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = [(np.zeros((0, 2)),) * 3]
+        for poly in self._routing[0]:
             for ring in (poly.exterior, *poly.interiors):  # oriented: the obstacle lies on the left
                 xy = np.asarray(ring.coords)[:-1]
-                before, after = xy - np.roll(xy, 1, axis=0), np.roll(xy, -1, axis=0) - xy
-                turn = before[:, 0] * after[:, 1] - before[:, 1] * after[:, 0]
-                out.append(xy[turn > 0])
-        return np.concatenate(out)
+                prev, nxt = np.roll(xy, 1, axis=0), np.roll(xy, -1, axis=0)
+                convex = _cross(xy - prev, nxt - xy) > 0
+                out.append((xy[convex], prev[convex], nxt[convex]))
+        return tuple(np.concatenate(part) for part in zip(*out, strict=True))  # type: ignore[return-value]
 
-    def free(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    @property
+    def corners(self) -> np.ndarray:
+        """The convex corners of the routing obstacles, (V, 2): the only inner vertices of shortest paths."""
+        return self._corner_rings[0]
+
+    def free(self, a: np.ndarray, b: np.ndarray, deadline: float | None = None) -> np.ndarray:
         """Whether each segment a[i] -> b[i] meets no obstacle's interior; (S, 2), (S, 2) -> (S,) bool."""
         a, b = np.asarray(a, dtype=float).reshape(-1, 2), np.asarray(b, dtype=float).reshape(-1, 2)
         ok = np.ones(len(a), dtype=bool)
-        if len(a) == 0 or len(self._shrunk) == 0:
+        if len(a) == 0 or self._shrunk is None:
             return ok
-        lo, hi = np.minimum(a, b), np.maximum(a, b)  # [S, 2] segment bounding boxes
-        boxes = np.array([o.bounds for o in self._shrunk])  # [O, 4] obstacle bounding boxes
-        near = (lo[:, None, 0] <= boxes[:, 2]) & (hi[:, None, 0] >= boxes[:, 0])
-        near &= (lo[:, None, 1] <= boxes[:, 3]) & (hi[:, None, 1] >= boxes[:, 1])  # [S, O]
-        # Only segments whose box meets an obstacle's become shapely lines; each meets GEOS
-        # (a prepared polygon) once per such obstacle, until one blocks it.
-        cand = np.flatnonzero(near.any(1))
-        lines = shapely.linestrings(np.stack([a[cand], b[cand]], axis=1))  # [C] segments
-        for o, obstacle in enumerate(self._shrunk):
-            sub = np.flatnonzero(near[cand, o] & ok[cand])
-            ok[cand[sub[shapely.intersects(obstacle, lines[sub])]]] = False
+        for s in range(0, len(a), _SEGMENTS):
+            _check(deadline, "testing which legs cross a zone")
+            lines = shapely.linestrings(np.stack([a[s : s + _SEGMENTS], b[s : s + _SEGMENTS]], axis=1))
+            ok[s : s + _SEGMENTS] = ~shapely.intersects(self._shrunk, lines)
         return ok
 
-    def _sight(self, points: np.ndarray) -> np.ndarray:
-        """Lengths from each point to each corner it sees, inf where blocked; (P, 2) -> (P, V)."""
-        c = self.corners
-        p_idx, c_idx = np.divmod(np.arange(len(points) * len(c)), len(c))
-        ok = self.free(points[p_idx], c[c_idx])
-        length = np.hypot(*(points[p_idx] - c[c_idx]).T)
-        return np.where(ok, length, np.inf).reshape(len(points), len(c))
+    def _tangent(self, points: np.ndarray, deadline: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (point, corner) whose leg is tangent at the corner: both its ring neighbours lie on
+        one side of the line (or on it); (P, 2) -> two (M,) index arrays."""
+        corner, prev, nxt = self._corner_rings
+        rows, cols = [], []
+        for r in range(0, len(points), _ROWS):
+            _check(deadline, "finding the tangent legs")
+            d = points[r : r + _ROWS, None, :] - corner[None, :, :]  # [R, V, 2] corner -> point
+            side = _cross(d, prev - corner) * _cross(d, nxt - corner) >= 0  # [R, V]
+            side &= (d != 0).any(-1)  # not the corner itself
+            i, j = np.nonzero(side)
+            rows.append(i + r)
+            cols.append(j)
+        return np.concatenate(rows or [np.zeros(0, int)]), np.concatenate(cols or [np.zeros(0, int)])
 
-    @cached_property
-    def _corner_paths(self) -> tuple[np.ndarray, np.ndarray]:
+    def _sight(self, points: np.ndarray, deadline: float | None = None) -> csr_matrix:
+        """Lengths from each point to each corner it sees along a tangent leg; (P, 2) -> sparse (P, V)."""
+        c = self.corners
+        i, j = self._tangent(points, deadline)
+        ok = self.free(points[i], c[j], deadline)
+        i, j = i[ok], j[ok]
+        length = np.hypot(*(points[i] - c[j]).T)
+        return csr_matrix((length, (i, j)), shape=(len(points), len(c)))
+
+    def _corner_paths(self, deadline: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Shortest corner-to-corner lengths D (V x V) and Dijkstra predecessors."""
-        c, v = self.corners, len(self.corners)
-        i, j = np.triu_indices(v, 1)
-        ok = self.free(c[i], c[j])
-        w = np.hypot(*(c[i[ok]] - c[j[ok]]).T)
-        graph = coo_matrix((w, (i[ok], j[ok])), shape=(v, v)).tocsr()
-        dist, pred = shortest_path(graph, method="D", directed=False, return_predecessors=True)
-        return dist, pred
+        if "paths" not in self._cache:
+            c, v = self.corners, len(self.corners)
+            self._bound(2 * v * v * 8, f"{v} corners")
+            i, j = self._tangent(c, deadline)  # tangent at the far end (corner j) ...
+            keep = i < j
+            i, j = i[keep], j[keep]
+            _, prev, nxt = self._corner_rings  # ... and at the near end (corner i)
+            d = c[j] - c[i]
+            keep = _cross(d, prev[i] - c[i]) * _cross(d, nxt[i] - c[i]) >= 0
+            i, j = i[keep], j[keep]
+            ok = self.free(c[i], c[j], deadline)
+            w = np.hypot(*(c[i[ok]] - c[j[ok]]).T)
+            graph = coo_matrix((w, (i[ok], j[ok])), shape=(v, v)).tocsr()
+            _check(deadline, "joining the corners")
+            self._cache["paths"] = shortest_path(graph, method="D", directed=False, return_predecessors=True)
+        return self._cache["paths"]
+
+    def _bound(self, nbytes: float, what: str) -> None:
+        if nbytes > self.max_bytes:
+            raise AirspaceTooComplex(
+                f"the no-fly zones need {nbytes / 2**20:,.0f} MiB for {what}, over the "
+                f"{self.max_bytes / 2**20:,.0f} MiB allowed; use fewer or simpler zones or fewer targets"
+            )
 
     # -- distances and paths ---------------------------------------------------
-    def distance_matrix(self, points: np.ndarray) -> np.ndarray:
+    def distance_matrix(
+        self, points: np.ndarray, deadline: float | None = None, hubs: Sequence[int] | np.ndarray = ()
+    ) -> np.ndarray:
         """Obstacle-avoiding shortest-path lengths between all points, (P, 2) -> (P, P), planning units.
 
         Symmetric with a zero diagonal; ``inf`` for a pair no path joins (a point in a zone).
+        Exact for every pair up to :data:`_EXACT_PAIRS` pairs; beyond, exact for the pairs with one
+        of the ``hubs`` (point indices, e.g. the bases) and each point's :data:`_NEAR` nearest, and the
+        corner-path length (never shorter than the leg flown) for the far pairs of other points.
+        Raises :class:`AirspaceTooComplex` past ``deadline`` (``time.monotonic()``) or ``max_bytes``.
         """
         points = np.asarray(points, dtype=float).reshape(-1, 2)
         p = len(points)
+        if self._shrunk is None or p == 0:
+            return np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))
+        v = len(self.corners)
+        self._bound(5 * p * p * 8 + 2 * p * v * 8 + 2 * v * v * 8, f"{p} points and {v} corners")
+        _check(deadline, "placing the zones")
         direct = np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))  # [P, P]
-        if not self._obstacles or p == 0:
-            return direct
-        # 1. Which pairs fly straight: test each unordered pair once.
-        i, j = np.triu_indices(p, 1)
-        free = np.zeros((p, p), dtype=bool)
-        free[i, j] = self.free(points[i], points[j])
-        free |= free.T
-        np.fill_diagonal(free, True)
-        # 2. The others go corner to corner: via[p, q] = min_v (min_u A[p, u] + D[u, v]) + A[q, v].
-        sight, (corner_dist, _) = self._sight(points), self._corner_paths  # [P, V], [V, V]
-        to_corner = _min_plus(sight, corner_dist)  # [P, V] shortest p -> corner v
-        via = _min_plus(to_corner, sight.T)  # [P, P]
-        out = np.where(free, direct, np.minimum(via, via.T))
+        # 0. A point inside an obstacle reaches nothing: only the others are looked at.
+        inside = shapely.contains_xy(self._shrunk, points[:, 0], points[:, 1])
+        out = direct
+        out[inside, :] = np.inf
+        out[:, inside] = np.inf
+        np.fill_diagonal(out, 0.0)
+        outside = np.flatnonzero(~inside)
+        # 1. Which pairs fly straight: each unordered pair tested once, or, past _EXACT_PAIRS, the
+        #    pairs with a hub and each point's _NEAR nearest; the
+        #    others are priced by their corner path (an upper bound on the leg flown, step 2).
+        a, b = np.triu_indices(len(outside), 1)
+        i, j = outside[a], outside[b]
+        tested = _near_pairs(points, i, j, hubs) if len(i) > _EXACT_PAIRS else np.ones(len(i), dtype=bool)
+        blocked = ~tested
+        blocked[tested] = ~self.free(points[i[tested]], points[j[tested]], deadline)
+        i, j = i[blocked], j[blocked]
+        if len(i) == 0:
+            return out
+        # 2. The others go corner to corner: via(p, q) = min_v (min_u A[p, u] + D[u, v]) + A[q, v].
+        sight = self._sight(points[outside], deadline)  # sparse [P outside, V]
+        row = np.full(p, -1)
+        row[outside] = np.arange(len(outside))
+        corner_dist, _ = self._corner_paths(deadline)  # [V, V]
+        to_corner = np.full((p, v), np.inf)  # [P, V] shortest p -> corner v
+        for n, r in enumerate(outside):
+            if n % 64 == 0:
+                _check(deadline, "joining the targets to the corners")
+            cols, lengths = _row(sight, n)
+            if len(cols):
+                to_corner[r] = (lengths[:, None] + corner_dist[cols]).min(0)
+        via = np.full(len(i), np.inf)  # per blocked pair (i < j)
+        order = np.argsort(j, kind="stable")
+        i, j = i[order], j[order]
+        bounds = np.searchsorted(j, np.arange(p + 1))
+        for n, q in enumerate(outside):
+            lo, hi = bounds[q], bounds[q + 1]
+            cols, lengths = _row(sight, n)
+            if n % 64 == 0:
+                _check(deadline, "joining the corners to the targets")
+            if hi > lo and len(cols):
+                via[lo:hi] = (to_corner[np.ix_(i[lo:hi], cols)] + lengths[None, :]).min(1)
+        out[i, j] = via
+        out[j, i] = via
         return out
 
-    def metric(self, points: np.ndarray, ceiling: float) -> MatrixMetric:
+    def metric(
+        self, points: np.ndarray, ceiling: float, deadline: float | None = None, hubs: Sequence[int] | np.ndarray = ()
+    ) -> MatrixMetric:
         """The obstacle-avoiding distances between ``points`` as a metric (e.g. over an instance's
         :attr:`~models.problem.Instance.points`, for ``Instance(..., metric=...)``).
 
         Pairs no path joins get ``ceiling`` (:func:`close_unreachable`; choose it above every
         UAV's range, e.g. ``2 * max range + 1``, so no feasible route flies them).
         """
-        return MatrixMetric(close_unreachable(self.distance_matrix(points), ceiling))
+        return MatrixMetric(close_unreachable(self.distance_matrix(points, deadline, hubs), ceiling))
 
     def path(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """The shortest polyline from point a to point b around the obstacles, (M, 2) planning units.
@@ -209,14 +343,18 @@ class Airspace:
         ``[a, b]`` when the segment is free; raises ValueError when no path joins them.
         """
         a, b = np.asarray(a, dtype=float).reshape(2), np.asarray(b, dtype=float).reshape(2)
-        if not self._obstacles or self.free(a, b)[0]:
+        if self._shrunk is None or self.free(a, b)[0]:
             return np.array([a, b])
-        sight = self._sight(np.array([a, b]))  # [2, V]
-        corner_dist, pred = self._corner_paths
-        total = sight[0][:, None] + corner_dist + sight[1][None, :]  # [V (u), V (v)]
-        u, v = np.unravel_index(np.argmin(total), total.shape)
-        if not np.isfinite(total[u, v]):
+        sight = self._sight(np.array([a, b]))  # sparse [2, V]
+        (us, from_a), (vs, to_b) = _row(sight, 0), _row(sight, 1)
+        corner_dist, pred = self._corner_paths()
+        if len(us) == 0 or len(vs) == 0:
             raise ValueError("no path joins these points (one lies in a zone or is ringed by zones).")
+        total = from_a[:, None] + corner_dist[np.ix_(us, vs)] + to_b[None, :]  # [U, V'] seen from a, b
+        best_u, best_v = np.unravel_index(np.argmin(total), total.shape)
+        if not np.isfinite(total[best_u, best_v]):
+            raise ValueError("no path joins these points (one lies in a zone or is ringed by zones).")
+        u, v = us[best_u], vs[best_v]
         chain = [v]
         while chain[-1] != u:
             chain.append(pred[u, chain[-1]])
@@ -231,14 +369,59 @@ class Airspace:
         return np.vstack([legs[0], *(leg[1:] for leg in legs[1:])])
 
 
-def _min_plus(left: np.ndarray, right: np.ndarray) -> np.ndarray:
-    """Min-plus product ``out[i, j] = min_k left[i, k] + right[k, j]``; (A, B), (B, C) -> (A, C)."""
-    out = np.full((left.shape[0], right.shape[1]), np.inf)
-    if left.shape[1] == 0:
-        return out
-    for r in range(0, left.shape[0], _CHUNK):
-        out[r : r + _CHUNK] = (left[r : r + _CHUNK, :, None] + right[None, :, :]).min(1)
-    return out
+def _near_pairs(points: np.ndarray, i: np.ndarray, j: np.ndarray, hubs: Sequence[int] | np.ndarray) -> np.ndarray:
+    """Which pairs (i[n], j[n]) have a hub or are among one end's :data:`_NEAR` nearest points; (M,) bool."""
+    from scipy.spatial import cKDTree
+
+    near = np.zeros((len(points), len(points)), dtype=bool)
+    k = min(_NEAR + 1, len(points))
+    _, nearest = cKDTree(points).query(points, k=k)  # [P, k], itself first
+    near[np.repeat(np.arange(len(points)), k), nearest.ravel()] = True
+    near |= near.T
+    at = np.asarray(hubs, dtype=int)
+    near[at, :] = True
+    near[:, at] = True
+    return near[i, j]
+
+
+def _check(deadline: float | None, doing: str) -> None:
+    if deadline is not None and time.monotonic() > deadline:
+        raise AirspaceTooComplex(f"the no-fly zones could not be prepared in the time given ({doing})")
+
+
+def _row(matrix: csr_matrix, r: int) -> tuple[np.ndarray, np.ndarray]:
+    """Column indices and values of row r of a CSR matrix."""
+    lo, hi = matrix.indptr[r], matrix.indptr[r + 1]
+    return matrix.indices[lo:hi], matrix.data[lo:hi]
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """z of the cross product of 2-D vectors (broadcast over leading axes)."""
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def _merge(polygons: Sequence[BaseGeometry]) -> tuple[Polygon, ...]:
+    """Polygons merged into disjoint ones, rings oriented (exterior counter-clockwise)."""
+    if not polygons:
+        return ()
+    merged = shapely.union_all(list(polygons))
+    return tuple(orient(p, 1.0) for p in shapely.get_parts(merged) if isinstance(p, Polygon) and not p.is_empty)
+
+
+def _outward(polygon: Polygon, tol: float) -> BaseGeometry:
+    """A simpler polygon covering ``polygon``: simplified by ``tol``, grown by ``tol`` (and by ``2 tol``
+    where that did not cover it), else the polygon itself."""
+    simple = polygon.simplify(tol, preserve_topology=True)
+    for grow in (tol, 2 * tol):
+        out = simple.buffer(grow, join_style="mitre", mitre_limit=2.0)
+        if out.covers(polygon):
+            return out
+    return polygon
+
+
+def _count_corners(polygons: Sequence[BaseGeometry]) -> int:
+    """Vertices of the polygons' rings (each ring's closing vertex not counted)."""
+    return sum(int(shapely.get_num_coordinates(p)) - int(shapely.get_num_interior_rings(p)) - 1 for p in polygons)
 
 
 def close_unreachable(dist: np.ndarray, ceiling: float) -> np.ndarray:
