@@ -40,11 +40,14 @@ from models.problem import Instance
 from .geo import GEOD, Frame, fit_routes, geodesic_m
 
 __all__ = [
+    "MAX_ZONE_AREA_KM2",
+    "MAX_ZONE_LAT",
     "NO_FLY_RESTRICTIONS",
     "Zone",
     "airspace_in_frame",
     "check_bases",
     "check_ed269",
+    "check_limits",
     "check_zone_items",
     "fit_flown_ranges",
     "flown_lonlat",
@@ -53,12 +56,18 @@ __all__ = [
     "to_lonlat",
     "zone_features",
     "zone_ids_of",
+    "zone_parts",
     "zones_from_ed269",
     "zones_from_geojson",
 ]
 
 #: ED-269 ``restriction`` values that keep the planner out (see the module docstring).
 NO_FLY_RESTRICTIONS = frozenset({"PROHIBITED", "REQ_AUTHORISATION", "CONDITIONAL"})
+#: The largest area one zone may cover (km2, geodesic): larger ones are refused, not dropped.
+MAX_ZONE_AREA_KM2 = 250_000
+#: The highest latitude (degrees, north or south) a zone may reach: the planning frame does not
+#: hold a zone around a pole.
+MAX_ZONE_LAT = 85.0
 _ALL_RESTRICTIONS = NO_FLY_RESTRICTIONS | {"NO_RESTRICTION"}
 
 
@@ -112,7 +121,35 @@ def _zone(obj: dict, where: str, default_id: str) -> Zone:
         raise ValueError(f"{where}: coordinates must be [lon, lat] in degrees (|lon| <= 180, |lat| <= 90).")
     if geometry.is_empty or not geometry.is_valid:
         raise ValueError(f"{where}: not a valid polygon ({shapely.is_valid_reason(geometry)}).")
-    return Zone(str(zone_id) if zone_id is not None else default_id, geometry)
+    name = str(zone_id) if zone_id is not None else default_id
+    _representable(geometry, f"{where} (zone {name!r})")
+    return Zone(name, geometry)
+
+
+def _representable(geometry: BaseGeometry, where: str) -> None:
+    """Refuse a zone the planning frame cannot honour (a zone is refused, never dropped): one reaching
+    past :data:`MAX_ZONE_LAT` (towards a pole), one wider than 180 degrees of longitude (it crosses the
+    antimeridian or circles the globe: GeoJSON asks for such a zone to be cut at 180), or one larger
+    than :data:`MAX_ZONE_AREA_KM2` (geodesic)."""
+    lon0, lat0, lon1, lat1 = geometry.bounds
+    if max(abs(lat0), abs(lat1)) > MAX_ZONE_LAT:
+        raise ValueError(
+            f"{where}: reaches latitude {max(abs(lat0), abs(lat1)):g}; zones beyond +-{MAX_ZONE_LAT:g} "
+            "degrees (around a pole) cannot be planned around."
+        )
+    if lon1 - lon0 > 180:
+        raise ValueError(
+            f"{where}: spans {lon1 - lon0:g} degrees of longitude; a zone across the antimeridian "
+            "must be cut at 180 degrees (RFC 7946, 3.1.9), and no zone may span half the globe."
+        )
+    area_km2 = abs(GEOD.geometry_area_perimeter(geometry)[0]) / 1e6
+    if area_km2 > MAX_ZONE_AREA_KM2:
+        raise ValueError(f"{where}: covers {area_km2:,.0f} km2, over the {MAX_ZONE_AREA_KM2:,} km2 a zone may cover.")
+
+
+def zone_parts(zones: Sequence[Zone]) -> int:
+    """Polygons in all, a MultiPolygon counting each of its parts (what the zone limit counts)."""
+    return sum(len(shapely.get_parts(zone.geometry)) for zone in zones)
 
 
 def _readable(read: Callable[[], list], what: str) -> list:
@@ -129,24 +166,36 @@ def _vertices(zones: Sequence[Zone]) -> int:
     return sum(int(shapely.get_num_coordinates(zone.geometry)) for zone in zones)
 
 
-def check_zone_items(items: list, max_vertices: int) -> list[Zone]:
-    """The zones of a mission's ``no_fly_zones``; raises ValueError when one is malformed or they
-    have more than ``max_vertices`` vertices in all."""
-    zones = _readable(lambda: zones_from_geojson(items), "no_fly_zones")
+def check_limits(zones: Sequence[Zone], max_zones: int, max_vertices: int, what: str) -> None:
+    """Raise ValueError when ``zones`` hold more than ``max_zones`` polygons (FeatureCollections and
+    MultiPolygons flattened: each part counts) or more than ``max_vertices`` vertices in all."""
+    if (parts := zone_parts(zones)) > max_zones:
+        raise ValueError(
+            f"{what}: at most {max_zones} zone polygons are allowed (FeatureCollections and MultiPolygon "
+            f"parts counted one by one), not {parts}."
+        )
     if _vertices(zones) > max_vertices:
-        raise ValueError(f"no_fly_zones: at most {max_vertices} vertices in all are allowed.")
+        raise ValueError(f"{what}: at most {max_vertices} vertices in all are allowed.")
+
+
+def check_zone_items(items: list, max_zones: int, max_vertices: int) -> list[Zone]:
+    """The zones of a mission's ``no_fly_zones``; raises ValueError when one is malformed or
+    unrepresentable, or they break :func:`check_limits`."""
+    if len(items) > max_zones:
+        raise ValueError(f"no_fly_zones: at most {max_zones} zone polygons are allowed.")
+    zones = _readable(lambda: zones_from_geojson(items), "no_fly_zones")
+    check_limits(zones, max_zones, max_vertices, "no_fly_zones")
     return zones
 
 
 def check_ed269(document: dict | list, max_zones: int, max_vertices: int) -> list[Zone]:
     """The no-fly zones of a mission's ``no_fly_zones_ed269``; raises ValueError when the document is
-    malformed or has more than ``max_zones`` zones or ``max_vertices`` vertices."""
+    malformed or breaks :func:`check_limits` (each UASZone geometry counts as a polygon)."""
     count = len(document.get("features") or []) if isinstance(document, dict) else len(document)
     if count > max_zones:
         raise ValueError(f"no_fly_zones_ed269: at most {max_zones} zones are allowed.")
     zones = _readable(lambda: zones_from_geojson(zones_from_ed269(document)), "no_fly_zones_ed269")
-    if _vertices(zones) > max_vertices:
-        raise ValueError(f"no_fly_zones_ed269: at most {max_vertices} vertices in all are allowed.")
+    check_limits(zones, max_zones, max_vertices, "no_fly_zones_ed269")
     return zones
 
 

@@ -203,3 +203,107 @@ def test_times_are_rfc3339_utc(client):
     assert mission["created_at"] <= mission["finished_at"]
     page = client.get("/missions?limit=1").json()["data"][0]
     assert page["created_at"].endswith("Z")
+
+
+# -- zones the planner cannot honour, and limits that cannot be bypassed -----------------------------
+def _square(lon: float, lat: float, side: float = 0.001) -> list:
+    return [[[lon, lat], [lon + side, lat], [lon + side, lat + side], [lon, lat + side], [lon, lat]]]
+
+
+#: 1,000 small squares far north of the mission (each alone would be harmless).
+_SQUARES = [_square(8.0 + 0.002 * (n % 100), 47.5 + 0.002 * (n // 100)) for n in range(1000)]
+
+
+@pytest.mark.parametrize(
+    ("zones", "message"),
+    [
+        (
+            [
+                {
+                    "type": "Polygon",
+                    "coordinates": [[[-179.9, -89.9], [179.9, -89.9], [179.9, 89.9], [-179.9, 89.9], [-179.9, -89.9]]],
+                }
+            ],
+            "zone 'zone-1'): reaches latitude 89.9",
+        ),
+        (
+            [
+                {
+                    "type": "Polygon",
+                    "coordinates": [[[-179.9, -60], [179.9, -60], [179.9, 60], [-179.9, 60], [-179.9, -60]]],
+                }
+            ],
+            "spans 359.8 degrees of longitude",
+        ),
+        (
+            [{"type": "Polygon", "coordinates": [[[0, 40], [9, 40], [9, 49], [0, 49], [0, 40]]]}],
+            "km2, over the 250,000",
+        ),
+        (
+            [
+                {
+                    "type": "FeatureCollection",
+                    "features": [
+                        {"type": "Feature", "geometry": {"type": "Polygon", "coordinates": sq}} for sq in _SQUARES
+                    ],
+                }
+            ],
+            "at most 200 zone polygons are allowed (FeatureCollections and MultiPolygon parts counted one by one), "
+            "not 1000",
+        ),
+        ([{"type": "MultiPolygon", "coordinates": _SQUARES}], "at most 200 zone polygons are allowed"),
+    ],
+    ids=["WholeEarth", "AroundTheGlobe", "LargerThanAllowed", "FeatureCollectionOf1000", "MultiPolygonOf1000Parts"],
+)
+def test_zone_that_cannot_be_honoured_is_422_naming_it(client, zones, message):
+    """A zone the planning frame cannot represent, or zones past the limits once flattened, are a 422
+    at no_fly_zones: refused, never dropped."""
+    body = {**behind_the_wall("pyvrp"), "no_fly_zones": zones}
+    response = client.post("/plan", json=body)
+    assert response.status_code == 422, response.text
+    (error,) = response.json()["detail"]
+    assert error["loc"] == ["body", "no_fly_zones"] and message in error["msg"], error
+
+
+def test_zone_limit_counts_both_zone_fields_together(client):
+    """150 GeoJSON squares plus 60 ED-269 zones pass each field's limit alone, not together."""
+    ed269 = [
+        {
+            "identifier": f"Z{n}",
+            "restriction": "PROHIBITED",
+            "geometry": [{"horizontalProjection": {"type": "Polygon", "coordinates": sq}}],
+        }
+        for n, sq in enumerate(_SQUARES[150:210])
+    ]
+    body = {
+        **behind_the_wall("pyvrp"),
+        "no_fly_zones": [{"type": "MultiPolygon", "coordinates": _SQUARES[:150]}],
+        "no_fly_zones_ed269": ed269,
+    }
+    response = client.post("/plan", json=body)
+    assert response.status_code == 422, response.text
+    (error,) = response.json()["detail"]
+    assert "no_fly_zones + no_fly_zones_ed269: at most 200 zone polygons" in error["msg"], error
+
+
+def test_zones_past_the_memory_bound_fail_with_airspace_too_complex(tmp_path):
+    """A mission whose zones need more than AIRSPACE_MAX_MB fails at once with error_code
+    airspace_too_complex (never retried), and the worker plans the next mission."""
+    from conftest_service import make_settings, wait_ready
+    from fastapi.testclient import TestClient
+
+    from app.main import create_app
+
+    settings = make_settings(f"sqlite:///{tmp_path / 'zones.db'}", tmp_path, airspace_max_mb=0.001)
+    with TestClient(create_app(settings)) as test_client:
+        wait_ready(test_client)
+        response = test_client.post("/plan?wait=false", json=behind_the_wall("pyvrp"))
+        assert response.status_code in (201, 202), response.text
+        mission_id, deadline = response.json()["id"], time.monotonic() + 60
+        while (mission := test_client.get(f"/missions/{mission_id}").json())["status"] not in ("done", "failed"):
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        assert mission["status"] == "failed" and mission["error_code"] == "airspace_too_complex", mission
+        assert "MiB allowed" in mission["error"]
+        free = {**behind_the_wall("pyvrp"), "no_fly_zones": []}
+        assert planned(test_client, free)["status"] == "done"
