@@ -31,6 +31,7 @@ __all__ = [
     "SHIPPED_FILES",
     "Claim",
     "ClientKeyExists",
+    "ClientRevoked",
     "HoldoutScores",
     "IdempotencyConflict",
     "Outcome",
@@ -635,6 +636,11 @@ class ClientKeyExists(Exception):
     """A client name that has a key already."""
 
 
+class ClientRevoked(Exception):
+    """A client name whose key was revoked: it cannot be created again (the name is the owner of its
+    missions, so a new key under it would read them)."""
+
+
 def key_sha256(key: str) -> str:
     """The stored form of a client key."""
     return hashlib.sha256(key.encode("utf-8", "surrogatepass")).hexdigest()
@@ -642,18 +648,17 @@ def key_sha256(key: str) -> str:
 
 def add_api_key(session: Session, name: str) -> str:
     """A new random key for client ``name``, stored as its sha256; returns the key (shown once).
-    Raises :class:`ClientKeyExists` when ``name`` has an unrevoked key."""
+    Raises :class:`ClientKeyExists` when ``name`` has an unrevoked key and :class:`ClientRevoked`
+    when its key was revoked: a mission's ``owner`` is its client's name, so a name is never given
+    out twice (its revoked row stays, and the unique name keeps a concurrent add out too)."""
     import secrets
 
     key = secrets.token_urlsafe(32)
     existing = session.scalar(select(ApiKey).where(ApiKey.name == name))
-    if existing is not None and existing.revoked_at is None:
+    if existing is not None:
         session.rollback()
-        raise ClientKeyExists
-    if existing is not None:  # a revoked client gets a new key under the same name
-        existing.key_sha256, existing.created_at, existing.revoked_at = key_sha256(key), time.time(), None
-    else:
-        session.add(ApiKey(name=name, key_sha256=key_sha256(key)))
+        raise ClientKeyExists if existing.revoked_at is None else ClientRevoked
+    session.add(ApiKey(name=name, key_sha256=key_sha256(key)))
     try:
         session.commit()
     except IntegrityError:

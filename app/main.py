@@ -14,6 +14,7 @@ import json
 import logging
 import math
 import re
+import reprlib
 import secrets
 import threading
 from collections.abc import AsyncIterator
@@ -149,6 +150,8 @@ async def _http_error(request: Request, exc: StarletteHTTPException):
         )
         if allowed:
             exc = StarletteHTTPException(exc.status_code, exc.detail, headers={"Allow": ", ".join(allowed)})
+    if isinstance(exc.detail, str) and not exc.detail.isascii():  # it may quote a client's string
+        exc = StarletteHTTPException(exc.status_code, _printable(exc.detail), headers=exc.headers)
     return await http_exception_handler(request, exc)
 
 
@@ -171,10 +174,11 @@ async def _overloaded(request: Request, exc: Exception) -> JSONResponse:
 
 
 async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
-    """422 with FastAPI's usual ``detail`` list; inputs are quoted only as a short prefix, and a
-    non-finite input (NaN, inf) as a string."""
+    """422 with FastAPI's usual ``detail`` list; inputs are quoted only as a short prefix, a
+    non-finite input (NaN, inf) as a string, and a string that UTF-8 cannot encode (a lone surrogate,
+    in an input or a key of ``loc``) with that character as a ``\\udxxx`` escape."""
     errors = [_short_input(error) for error in exc.errors()]
-    return JSONResponse({"detail": _finite(jsonable_encoder(errors))}, status.HTTP_422_UNPROCESSABLE_CONTENT)
+    return JSONResponse({"detail": _renderable(jsonable_encoder(errors))}, status.HTTP_422_UNPROCESSABLE_CONTENT)
 
 
 def _short_input(error: dict) -> dict:
@@ -182,18 +186,26 @@ def _short_input(error: dict) -> dict:
         return error
     try:
         text = json.dumps(jsonable_encoder(error["input"]))
-    except (TypeError, ValueError):
-        text = repr(error["input"])
+    except (TypeError, ValueError, RecursionError):
+        text = reprlib.repr(error["input"])
     if len(text) <= ECHO_CHARS:
         return error
-    return {**error, "input": text[:ECHO_CHARS] + "..."}
+    return {**error, "input": _printable(text[:ECHO_CHARS] + "...")}
 
 
-def _finite(value):
+def _printable(text: str) -> str:
+    """``text`` as UTF-8 can encode it: a lone surrogate becomes its ``\\udxxx`` escape."""
+    return text if text.isascii() else text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+def _renderable(value):
+    """``value`` as JSON can carry it: a non-finite float as a string, strings :func:`_printable`."""
     if isinstance(value, float) and not math.isfinite(value):
         return str(value)
+    if isinstance(value, str):
+        return _printable(value)
     if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
+        return {_renderable(k): _renderable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
+        return [_renderable(v) for v in value]
     return value

@@ -6,22 +6,26 @@ One family per resource: ``MissionCreate`` (the POST /plan body), ``MissionPubli
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from datetime import UTC, datetime
 from typing import Annotated, Any, Literal
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     BeforeValidator,
     ConfigDict,
     Field,
     PlainSerializer,
     SerializerFunctionWrapHandler,
+    ValidationInfo,
     WithJsonSchema,
     field_validator,
     model_serializer,
 )
 from pydantic.config import JsonDict
+from pydantic_core import PydanticCustomError
 
 __all__ = [
     "ApiKeyCreate",
@@ -48,6 +52,7 @@ __all__ = [
     "RetrainCreate",
     "RunStatus",
     "Target",
+    "Text",
     "Timestamp",
     "TrainingRunPublic",
     "UAVIn",
@@ -58,6 +63,7 @@ __all__ = [
     "UnservedTarget",
     "epoch_time",
     "mission_share",
+    "no_nul",
     "rfc3339",
 ]
 
@@ -118,6 +124,70 @@ Timestamp = Annotated[
 ]
 
 
+def _lone_surrogate(text: str) -> int | None:
+    """The index of the first lone UTF-16 surrogate in ``text`` (a JSON escape such as ``"\\ud800"``
+    decodes to one), None when ``text`` is valid Unicode, as UTF-8 and both databases need."""
+    if text.isascii():
+        return None
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError as exc:
+        return exc.start
+    return None
+
+
+def _not_unicode(text: str, at: int, path: str | None = None) -> PydanticCustomError:
+    what = "String should" if path is None else "{path}: a string should"  # path: inside a free-form field
+    context = {"code": f"{ord(text[at]):04X}", "at": at} | ({} if path is None else {"path": path})
+    return PydanticCustomError(
+        "string_unicode", what + " be valid Unicode: a lone surrogate (U+{code}) at character {at}", context
+    )
+
+
+def _unicode(value: object) -> object:
+    """A string ``value`` that is not valid Unicode is a 422 (before pydantic's own checks, so that
+    every field says the same); anything else goes on to them."""
+    if isinstance(value, str) and (at := _lone_surrogate(value)) is not None:
+        raise _not_unicode(value, at)
+    return value
+
+
+def no_nul(value: str) -> str:
+    """``value``, or a 422 ``string_nul`` when it holds NUL (PostgreSQL text cannot)."""
+    if "\x00" in value:
+        raise PydanticCustomError("string_nul", "String should not contain NUL (U+0000)")
+    return value
+
+
+#: A string of a request: valid Unicode (a lone surrogate is a 422 naming the field).
+Text = Annotated[str, BeforeValidator(_unicode)]
+#: A name compared in the database (a client's): valid Unicode without NUL, which PostgreSQL text refuses.
+Name = Annotated[str, BeforeValidator(_unicode), AfterValidator(no_nul)]
+
+
+def unicode_json(value: object, where: str) -> object:
+    """``value`` (parsed JSON) unchanged, or a 422 ``string_unicode`` naming the first string or key in
+    it that holds a lone surrogate (``where`` names the field). Iterative: any depth json.loads gives."""
+    try:  # the common case at C speed: it all encodes
+        json.dumps(value, ensure_ascii=False).encode("utf-8")
+        return value
+    except (UnicodeEncodeError, RecursionError, TypeError, ValueError):
+        pass  # find where (or let the field's own checks refuse what json cannot write)
+    stack: list[tuple[str, object]] = [(where, value)]
+    while stack:
+        path, item = stack.pop()
+        if isinstance(item, str) and (at := _lone_surrogate(item)) is not None:
+            raise _not_unicode(item, at, path)
+        if isinstance(item, dict):
+            for key, inner in item.items():
+                if isinstance(key, str) and (at := _lone_surrogate(key)) is not None:
+                    raise _not_unicode(key, at, f"{path} (a key)")
+                stack.append((f"{path}.{key}", inner))
+        elif isinstance(item, list):
+            stack.extend((f"{path}[{i}]", inner) for i, inner in enumerate(item))
+    return value
+
+
 class LonLat(BaseModel):
     """A WGS84 position in degrees."""
 
@@ -129,7 +199,7 @@ class LonLat(BaseModel):
 class Target(LonLat):
     """A target: where, how much it is worth (prize) and what it needs delivered (demand)."""
 
-    id: str = Field(min_length=1, max_length=64, description="The client's own id.")
+    id: Text = Field(min_length=1, max_length=64, description="The client's own id.")
     prize: float = Field(default=1.0, ge=0, le=MAX_AMOUNT, description="Value of serving the target (rescue priority).")
     demand: float = Field(
         default=0.0, ge=0, le=MAX_AMOUNT, description="Payload it needs, in the fleet's capacity unit (e.g. kg)."
@@ -171,7 +241,7 @@ class UAVIn(BaseModel):
     """One UAV: payload capacity, flight range on the ground, and its bases (default: the depot)."""
 
     model_config = _STRICT
-    id: str = Field(min_length=1, max_length=64, description="The client's own id.")
+    id: Text = Field(min_length=1, max_length=64, description="The client's own id.")
     capacity: float = Field(
         ge=MIN_CAPACITY, le=MAX_AMOUNT, description="Payload capacity, same unit as demand.", examples=[18.0]
     )
@@ -224,7 +294,7 @@ class MissionCreate(BaseModel):
         ge=MIN_TIME_BUDGET_S,
         description="Seconds the whole request may take (planner gets less); at least 0.1, at most MAX_TIME_BUDGET_S.",
     )
-    planner: str | None = Field(
+    planner: Text | None = Field(
         default=None, max_length=200, description="Planner name; default: the best for the size."
     )
     alpha: float = Field(default=0.01, ge=0, le=MAX_WEIGHT, description="Objective weight of distance, per km.")
@@ -247,7 +317,7 @@ class MissionCreate(BaseModel):
     flight: FlightSettings | None = Field(
         default=None, description="Flight settings of the exports (.plan, .waypoints, KML); default the service's."
     )
-    callback_url: str | None = Field(
+    callback_url: Text | None = Field(
         default=None,
         min_length=1,
         max_length=2000,
@@ -258,6 +328,11 @@ class MissionCreate(BaseModel):
     @classmethod
     def _targets_unique(cls, targets: list[Target]) -> list[Target]:
         return _unique_ids(targets, "target")
+
+    @field_validator("no_fly_zones", "no_fly_zones_ed269", mode="before")
+    @classmethod
+    def _zones_unicode(cls, value: object, info: ValidationInfo) -> object:
+        return unicode_json(value, info.field_name or "zones")
 
     @field_validator("no_fly_zones")
     @classmethod
@@ -290,7 +365,7 @@ class UAVState(BaseModel):
     """Where one UAV of the parent mission is now, and what it has left."""
 
     model_config = _STRICT
-    id: str = Field(min_length=1, max_length=64, description="The UAV's id in the parent mission.")
+    id: Text = Field(min_length=1, max_length=64, description="The UAV's id in the parent mission.")
     position: LonLat = Field(description="Where it is now: its new route starts here.")
     range_left_km: float = Field(
         ge=MIN_RANGE_KM, le=MAX_RANGE_KM, description="Range it has left, km (geodesic), back to its end base."
@@ -308,8 +383,8 @@ class ReplanCreate(BaseModel):
 
     model_config = _STRICT
     uavs: list[UAVState] = Field(description="The UAVs still flying, with their state.")
-    dropped: list[str] = Field(default_factory=list, description="Ids of the UAVs that dropped out.")
-    served: list[str] = Field(default_factory=list, description="Ids of the parent's targets already served.")
+    dropped: list[Text] = Field(default_factory=list, description="Ids of the UAVs that dropped out.")
+    served: list[Text] = Field(default_factory=list, description="Ids of the parent's targets already served.")
     new_targets: list[Target] = Field(default_factory=list, description="Targets to add (ids new to the mission).")
     time_budget_s: float | None = Field(
         default=None, ge=MIN_TIME_BUDGET_S, description="Seconds the replan may take; default the parent's."
@@ -507,7 +582,7 @@ class MissionFilter(BaseModel):
     model_config = _STRICT
     since: FilterTime | None = Field(default=None, strict=False, description="Created at or after (RFC 3339).")
     until: FilterTime | None = Field(default=None, strict=False, description="Created before (RFC 3339).")
-    client: str | None = Field(default=None, min_length=1, max_length=64, description="Sent with this client's key.")
+    client: Name | None = Field(default=None, min_length=1, max_length=64, description="Sent with this client's key.")
     min_targets: int | None = Field(default=None, ge=0, description="At least this many targets.")
     max_targets: int | None = Field(default=None, ge=0, description="At most this many targets.")
 
@@ -614,7 +689,7 @@ class ApiKeyCreate(BaseModel):
     """The body of POST /admin/api-keys: a new client's name (its missions are tagged with it)."""
 
     model_config = _STRICT
-    name: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$", description="The client's name.")
+    name: Name = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$", description="The client's name.")
 
 
 class ApiKeyCreated(BaseModel):

@@ -8,6 +8,7 @@ many targets, planned once by pyvrp.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 
@@ -160,14 +161,14 @@ def test_no_leg_between_consecutive_waypoints_crosses_a_zone(mission, tmp_path):
     for uav in result.uavs:
         loader = load_waypoints(uav_export(request, result, uav.uav_id, "waypoints", DEFAULTS), tmp_path)
         placed = [(w.y, w.x) for w in (loader.wp(i) for i in range(loader.count())) if (w.x, w.y) != (0, 0)]
-        for a, b in zip(placed, placed[1:], strict=False):
+        for a, b in itertools.pairwise(placed):
             if a != b:
                 assert all(LineString([a, b]).relate_pattern(zone, "F********") for zone in zones()), (a, b)
         by_id = {t.id: t for t in request.targets}
         stops = [(8.540, 47.370), *((by_id[t].lon, by_id[t].lat) for t in uav.targets), (8.540, 47.370)]
         crossing_without_detours += sum(
             not LineString([a, b]).relate_pattern(zone, "F********")
-            for a, b in zip(stops, stops[1:], strict=False)
+            for a, b in itertools.pairwise(stops)
             for zone in zones()
         )
     assert crossing_without_detours > 0

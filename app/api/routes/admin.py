@@ -11,6 +11,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Path, Request, Response, status
 from fastapi.exceptions import RequestValidationError
+from pydantic import AfterValidator
 
 from ... import crud
 from ...schemas import (
@@ -22,6 +23,7 @@ from ...schemas import (
     RetrainCreate,
     TrainingRunPublic,
     epoch_time,
+    no_nul,
 )
 from ..deps import AdminDep, SessionDep, SettingsDep, forget_key_cache
 from .missions import BODY_ERRORS
@@ -37,7 +39,8 @@ router = APIRouter(
     },
 )
 RunId = Annotated[int, Path(ge=1, le=2**31 - 1, description="The training run's id.")]
-ClientName = Annotated[str, Path(min_length=1, max_length=64, description="The client's name.")]
+#: NUL is a 422: PostgreSQL text cannot hold it.
+ClientName = Annotated[str, Path(min_length=1, max_length=64, description="The client's name."), AfterValidator(no_nul)]
 
 
 @router.post(
@@ -105,7 +108,7 @@ def cancel_training_run(run_id: RunId, session: SessionDep) -> TrainingRunPublic
     status_code=status.HTTP_201_CREATED,
     response_model=ApiKeyCreated,
     responses={
-        409: {"model": Message, "description": "The client has a key already"},
+        409: {"model": Message, "description": "The client has a key already, or had one that was revoked"},
         **BODY_ERRORS,
     },
 )
@@ -117,6 +120,9 @@ def add_api_key(body: ApiKeyCreate, request: Request, session: SessionDep, setti
         key = crud.add_api_key(session, body.name)
     except crud.ClientKeyExists:
         raise HTTPException(status.HTTP_409_CONFLICT, f"Client '{body.name}' has a key already") from None
+    except crud.ClientRevoked:
+        detail = f"Client '{body.name}' was revoked; a revoked name cannot be used again (its missions stay its own)"
+        raise HTTPException(status.HTTP_409_CONFLICT, detail) from None
     forget_key_cache(request)
     return ApiKeyCreated(name=body.name, key=key)
 
@@ -146,7 +152,8 @@ def read_api_keys(session: SessionDep, settings: SettingsDep) -> ApiKeysPublic:
     },
 )
 def revoke_api_key(name: ClientName, request: Request, session: SessionDep, settings: SettingsDep) -> Response:
-    """Revoke a client's key: it is a 401 from now on; its missions stay."""
+    """Revoke a client's key: it is a 401 from now on; its missions stay, and the name cannot be
+    created again (409)."""
     if name in settings.client_keys():
         raise HTTPException(status.HTTP_409_CONFLICT, f"Client '{name[:64]}' has its key in API_KEYS")
     if not crud.revoke_api_key(session, name):

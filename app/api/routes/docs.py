@@ -4,7 +4,9 @@ docs work on a network without the internet.
 The assets are vendored from their npm packages with their licences beside them: swagger-ui-dist
 5.36.0 in ``app/static/swagger-ui`` (Apache-2.0) and redoc 2.5.4 in ``app/static/redoc`` (MIT);
 docs/service.md says how to refresh them. Neither page asks another host for anything (no CDN,
-no web fonts).
+no web fonts, no Swagger validator badge); both are served with a Content-Security-Policy that
+keeps the browser on this host (ReDoc's bundle links a logo at its vendor's CDN: the policy blocks
+it, and ReDoc hides an image that does not load).
 """
 
 from __future__ import annotations
@@ -15,9 +17,20 @@ from fastapi.responses import HTMLResponse
 
 router = APIRouter(include_in_schema=False)
 
-__all__ = ["OAUTH2_REDIRECT", "router"]
+__all__ = ["CSP", "OAUTH2_REDIRECT", "router"]
 
 OAUTH2_REDIRECT = "/docs/oauth2-redirect"
+#: Everything from this host; inline scripts and styles (both pages' own), images as data: URIs and
+#: ReDoc's search worker from a blob: URL.
+CSP = (
+    "default-src 'self'; script-src 'self' 'unsafe-inline'; style-src 'self' 'unsafe-inline'; "
+    "img-src 'self' data:; worker-src 'self' blob:; connect-src 'self'; frame-ancestors 'self'"
+)
+
+
+def _offline(page: HTMLResponse) -> HTMLResponse:
+    page.headers["Content-Security-Policy"] = CSP
+    return page
 
 
 def _prefix(request: Request) -> str:
@@ -28,14 +41,16 @@ def _prefix(request: Request) -> str:
 def swagger_ui(request: Request) -> HTMLResponse:
     """Swagger UI on the service's OpenAPI schema."""
     root = _prefix(request)
-    return get_swagger_ui_html(
+    page = get_swagger_ui_html(
         openapi_url=root + (request.app.openapi_url or "/openapi.json"),
         title=f"{request.app.title} - Swagger UI",
         swagger_js_url=f"{root}/static/swagger-ui/swagger-ui-bundle.js",
         swagger_css_url=f"{root}/static/swagger-ui/swagger-ui.css",
         swagger_favicon_url=f"{root}/static/swagger-ui/favicon-32x32.png",
         oauth2_redirect_url=root + OAUTH2_REDIRECT,
+        swagger_ui_parameters={"validatorUrl": None},  # no badge fetched from validator.swagger.io
     )
+    return _offline(page)
 
 
 @router.get(OAUTH2_REDIRECT)
@@ -48,10 +63,11 @@ def swagger_ui_redirect() -> HTMLResponse:
 def redoc(request: Request) -> HTMLResponse:
     """ReDoc on the service's OpenAPI schema (system fonts: no web fonts fetched)."""
     root = _prefix(request)
-    return get_redoc_html(
+    page = get_redoc_html(
         openapi_url=root + (request.app.openapi_url or "/openapi.json"),
         title=f"{request.app.title} - ReDoc",
         redoc_js_url=f"{root}/static/redoc/redoc.standalone.js",
         redoc_favicon_url=f"{root}/static/swagger-ui/favicon-32x32.png",
         with_google_fonts=False,
     )
+    return _offline(page)

@@ -15,16 +15,18 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Header, HTTPException, Path, Query, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
+from pydantic import AfterValidator
 
 from ... import crud
 from ...geojson import GEOJSON_MEDIA_TYPE, routes_geojson
-from ...schemas import Message, MissionCreate, MissionPublic, MissionsPublic, ReplanCreate
+from ...schemas import Message, MissionCreate, MissionPublic, MissionsPublic, ReplanCreate, no_nul
 from ..deps import ClientDep, SessionDep, SettingsDep, owner_of
 
 router = APIRouter(tags=["missions"])
 
 _NOT_FOUND = "Mission not found"
-MissionId = Annotated[str, Path(min_length=1, max_length=64, description="The mission's id.")]
+#: NUL is a 422: PostgreSQL text cannot hold it.
+MissionId = Annotated[str, Path(min_length=1, max_length=64, description="The mission's id."), AfterValidator(no_nul)]
 WaitQuery = Annotated[bool, Query(description="Wait for the plan (201), or answer 202 at once.")]
 IdempotencyKey = Annotated[str | None, Header(max_length=255)]
 
