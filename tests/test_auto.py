@@ -42,3 +42,15 @@ def test_auto_options_are_checked():
     """A construction share outside (0, 1) is refused with the field's name."""
     with pytest.raises(ValueError, match="construction_share must be in"):
         AutoPlanner(construction_share=1.0)
+
+
+def test_a_range_bound_mission_pyvrp_serves_fully_is_fully_served_by_auto():
+    """Light demands (the range binds, not the payload), 300 targets, 10 UAVs: PyVRP serves all 300,
+    and so does auto, feasibly."""
+    from models.planners.pyvrp_planner import PyVRPPlanner
+
+    instance = regime_set("light", 300, 10, 1, seed=3)[0]
+    assert evaluate(instance, PyVRPPlanner(max_iterations=300).solve(instance, 30.0, 0)).served == 300
+    plan = AutoPlanner(iterations=300).solve(instance, 30.0, 0)
+    assert violations(instance, plan) == []
+    assert evaluate(instance, plan).served == 300

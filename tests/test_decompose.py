@@ -7,11 +7,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
-from models.generate import GeneratorConfig, generate
+from models.generate import GeneratorConfig, generate, regime_set
 from models.planners import get_planner
 from models.planners.auto import AutoPlanner
-from models.planners.decompose import DecomposePlanner
+from models.planners.decompose import DecomposePlanner, _fair_stops
 from models.planners.pyvrp_planner import PyVRPPlanner
 from models.planners.subproblems import PlanState, group_uavs, sub_problems, sweep_anchors
 from models.problem import Instance, Plan, evaluate, violations
@@ -71,6 +72,42 @@ def test_groups_and_sub_problems_share_no_uav_and_no_target():
         # The warm start is the group's current routes, in sub-instance indices.
         back = [tuple(problem.targets[list(r)]) for r in problem.initial.routes]
         assert back == [state.routes[k] for k in problem.uavs]
+
+
+def test_a_group_whose_routes_fill_max_targets_still_sees_min_pool_unserved_targets():
+    """With max_targets below a group's routed targets, the sub-problem holds all routed targets plus
+    min(min_pool, unserved in its cells) unserved ones; with min_pool = 0 it holds no unserved one."""
+    instance = mission(400, 10, 1)
+    state = PlanState(instance, PyVRPPlanner(max_iterations=30).solve(instance, 10, 0))
+    anchors = state.anchors(sweep_anchors(instance))
+    groups = group_uavs(anchors, 3, np.random.default_rng(0))
+    unserved = np.flatnonzero(~state.served)
+    cell = cKDTree(anchors).query(instance.xy[unserved])[1]
+    for min_pool in (0, 7):
+        for group, problem in zip(groups, sub_problems(state, anchors, groups, 5, min_pool), strict=True):
+            routed = sum(len(state.routes[k]) for k in group)
+            assert routed > 5
+            assert len(problem.targets) == routed + min(min_pool, int(np.isin(cell, group).sum()))
+
+
+def test_fair_stops_share_the_time_by_waves():
+    """4 solves, 1 worker, 8 s: stops at 2, 4, 6, 8 s; 2 workers: waves of two at 4 and 8 s; 5 solves on
+    2 workers: 3 waves."""
+    assert _fair_stops(0.0, 8.0, 4, 1) == [2.0, 4.0, 6.0, 8.0]
+    assert _fair_stops(10.0, 18.0, 4, 2) == [14.0, 14.0, 18.0, 18.0]
+    assert _fair_stops(0.0, 6.0, 5, 2) == [2.0, 2.0, 4.0, 4.0, 6.0]
+
+
+def test_decompose_serves_a_range_bound_mission_as_pyvrp_does():
+    """Light demands (the range binds), 300 targets, 10 UAVs: PyVRP on the whole mission serves all 300;
+    decompose with groups whose routes fill max_targets serves all 300 too, feasibly."""
+    instance = regime_set("light", 300, 10, 1, seed=3)[0]
+    whole = PyVRPPlanner(max_iterations=300).solve(instance, 30, 0)
+    assert evaluate(instance, whole).served == 300
+    planner = DecomposePlanner(group_size=3, max_targets=60, min_pool=30, rounds=4, iterations=100)
+    plan = planner.solve(instance, 30, 0)
+    assert violations(instance, plan) == []
+    assert evaluate(instance, plan).served == 300
 
 
 @pytest.mark.parametrize("index", range(10))
@@ -153,13 +190,19 @@ def test_registry_options_set_the_fields():
 
 
 def test_auto_switches_to_decompose_at_its_threshold():
-    """auto takes pyvrp below large_targets targets and decompose from there on (default 500)."""
+    """auto takes pyvrp below large_targets targets (default 500) and decompose from there on, unless
+    the payload cannot bind and the mission has at most whole_targets targets."""
     auto = get_planner("auto")
     assert auto.large_targets == 500
     assert isinstance(auto.choose(mission(300, 6, 0)), PyVRPPlanner)
     assert isinstance(auto.choose(mission(499, 10, 0)), PyVRPPlanner)
     assert isinstance(auto.choose(mission(500, 10, 0)), DecomposePlanner)
     assert isinstance(auto.choose(mission(10000, 100, 0)), DecomposePlanner)
+    # Light demands (the payload cannot bind): PyVRP on the whole mission up to whole_targets (3000).
+    light = mission(3000, 40, 0)
+    light = light.replace(demand=light.demand / 10)
+    assert isinstance(auto.choose(light), PyVRPPlanner)
+    assert isinstance(replace(auto, whole_targets=2999).choose(light), DecomposePlanner)
     assert AutoPlanner(workers=2).choose(mission(1000, 20, 0)).workers == 2
 
 
@@ -178,7 +221,7 @@ def test_auto_plan_is_the_better_of_insertion_and_warm_started_pyvrp():
     searched = PyVRPPlanner(max_iterations=200).solve(instance, 30.0, 3, initial=start)
     best = max((searched, start), key=lambda p: evaluate(instance, p).objective)
     assert plan.routes == best.routes
-    large = AutoPlanner(large_targets=30)
+    large = AutoPlanner(large_targets=30, whole_targets=0)
     assert isinstance(large.choose(instance), DecomposePlanner)
 
 
@@ -198,7 +241,7 @@ def test_progress_reports_every_round_with_a_j_that_never_drops():
 def test_auto_hands_progress_to_decompose():
     """auto forwards on_progress to the decomposition planner it picks for a large mission."""
     heard: list[str] = []
-    chosen = AutoPlanner(large_targets=10, on_progress=lambda phase, best: heard.append(phase)).choose(
+    chosen = AutoPlanner(large_targets=10, whole_targets=0, on_progress=lambda phase, best: heard.append(phase)).choose(
         mission(20, 2, 0)
     )
     assert isinstance(chosen, DecomposePlanner) and chosen.on_progress is not None

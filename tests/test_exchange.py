@@ -79,3 +79,37 @@ def test_the_exchange_never_returns_a_worse_or_infeasible_plan(n, k, seed):
     assert violations(instance, after) == []
     assert evaluate(instance, after).objective >= evaluate(instance, plan).objective - 1e-9
     assert exchange(instance, plan.routes, FOREVER) == routes  # deterministic
+
+
+def far_room_case() -> Instance:
+    """Depot (0, 0). UAV 0 flies a ring of 40 targets around (1, 0) (radius 0.05) on a range it uses up;
+    UAV 1 flies nothing (range 3). The last target U sits at the ring's centre, unserved."""
+    angles = np.pi / 2 + np.linspace(0, 2 * np.pi, 40, endpoint=False)  # no leg runs through U
+    ring = np.c_[1 + 0.05 * np.cos(angles), 0.05 * np.sin(angles)]
+    xy = np.vstack([ring, [[1.0, 0.0]]])
+    n = len(xy)
+    instance = Instance(
+        depot=np.array([0.0, 0.0]),
+        xy=xy,
+        prize=np.ones(n),
+        demand=np.full(n, 0.01),
+        capacity=np.array([10.0, 10.0]),
+        range=np.array([10.0, 3.0]),
+        alpha=0.01,
+        beta=0.0,
+    )
+    ring_length = float(evaluate(instance, Plan((tuple(range(40)), ()))).distance)
+    return instance.replace(range=np.array([ring_length, 3.0]))
+
+
+def test_a_stranded_target_goes_to_a_far_route_with_room():
+    """U's 32 nearest route nodes are all on UAV 0's full ring, so only a route beyond them can take it:
+    UAV 1, empty at the depot, flies 0 -> U -> 0 (length 2 <= 3) and J rises by 1 - 0.01 * 2 = 0.98."""
+    instance = far_room_case()
+    before = Plan((tuple(range(40)), ()))
+    assert violations(instance, before) == []
+    after = Plan(exchange(instance, before.routes, FOREVER))
+    assert after.routes == (tuple(range(40)), (40,))
+    assert violations(instance, after) == []
+    gain = evaluate(instance, after).objective - evaluate(instance, before).objective
+    assert abs(gain - 0.98) < 1e-9

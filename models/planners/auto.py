@@ -18,9 +18,15 @@ keeps the best feasible one, so it returns 38; measured figures in docs/benchmar
 default planner that never collapses").
 
 Large missions (from ``large_targets`` on) go to the decomposition planner
-(:mod:`models.planners.decompose`), since PyVRP on the whole mission stalls there (measured at
-N = 500-10000, docs/benchmarks.md, "Large missions"). Insertion is no safety net there: at
-N = 3000, K = 40 it takes about 9 s and reaches J 975 where decompose reaches about 1110.
+(:mod:`models.planners.decompose`) when the fleet's payload binds (the targets' demands add up
+to more than the fleet's capacity: the paper's regime), since PyVRP on the whole mission stalls
+there (measured at N = 500-10000, docs/benchmarks.md, "Large missions"). When the payload cannot
+bind, the range does, every UAV serves many targets, and the decomposition's groups of
+neighbouring routes lose to PyVRP on the whole mission: with demands ten times lighter, J at
+0.98x of PyVRP at N = 1000, K = 20, 10 s and 0.90-0.93x at N = 3000, K = 40, 30 s. Such missions
+up to ``whole_targets`` targets (the largest size measured) go to PyVRP on the whole mission.
+Insertion is no safety net on large missions: at N = 3000, K = 40 it takes about 9 s and reaches
+J 975 where decompose reaches about 1110.
 """
 
 from __future__ import annotations
@@ -31,7 +37,13 @@ from dataclasses import dataclass
 from ..problem import Instance, Plan
 from .base import Deadline, Planner
 
-__all__ = ["AutoPlanner"]
+__all__ = ["AutoPlanner", "payload_binds"]
+
+
+def payload_binds(instance: Instance) -> bool:
+    """Whether the fleet's payload can bind: the targets' demands add up to more than the UAVs'
+    capacities (Eq. (6) summed over the fleet). If not, only the range (Eq. (7)) limits the plan."""
+    return bool(instance.demand.sum() > instance.capacity.sum())
 
 
 @dataclass(frozen=True)
@@ -45,6 +57,9 @@ class AutoPlanner:
     large_targets
         Missions with at least this many targets go to ``decompose``; smaller ones to the
         insertion + PyVRP portfolio. Must be >= 1.
+    whole_targets
+        Large missions whose payload cannot bind (total demand within the fleet's total capacity)
+        go to PyVRP on the whole mission up to this many targets, to ``decompose`` above. Must be >= 0.
     construction_share
         Most of the time limit the insertion construction of a small mission may take, in
         (0, 1); it stops early with a feasible partial plan (it needs 0.01 s at N = 100).
@@ -60,6 +75,7 @@ class AutoPlanner:
 
     name: str = "auto"
     large_targets: int = 500
+    whole_targets: int = 3000
     construction_share: float = 0.2
     iterations: int | None = None
     workers: int = 1
@@ -68,31 +84,38 @@ class AutoPlanner:
     def __post_init__(self) -> None:
         if self.large_targets < 1:
             raise ValueError("large_targets must be >= 1.")
+        if self.whole_targets < 0:
+            raise ValueError("whole_targets must be >= 0.")
         if not 0 < self.construction_share < 1:
             raise ValueError("construction_share must be in (0, 1).")
         if self.workers < 1:
             raise ValueError("workers must be >= 1.")
 
     def choose(self, instance: Instance) -> Planner:
-        """The search planner for ``instance``: ``decompose`` from ``large_targets`` targets on, else ``pyvrp``."""
-        if instance.num_targets >= self.large_targets:
-            from .decompose import DecomposePlanner
-
-            return DecomposePlanner(workers=self.workers, on_progress=self.on_progress)
+        """The search planner for ``instance``: ``pyvrp`` below ``large_targets`` targets and for
+        range-bound missions up to ``whole_targets``, else ``decompose``."""
         from .pyvrp_planner import PyVRPPlanner
 
-        return PyVRPPlanner(max_iterations=self.iterations)
+        n = instance.num_targets
+        if n < self.large_targets or (n <= self.whole_targets and not payload_binds(instance)):
+            return PyVRPPlanner(max_iterations=self.iterations)
+        from .decompose import DecomposePlanner
+
+        return DecomposePlanner(workers=self.workers, on_progress=self.on_progress)
 
     def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
         """A feasible plan within ``time_limit`` seconds (wall clock, every member included), labelled ``auto``."""
         deadline = Deadline(time_limit)
-        search = self.choose(instance)
-        from .pyvrp_planner import PyVRPPlanner
-
-        if not isinstance(search, PyVRPPlanner) or instance.num_targets == 0:
-            return Plan(search.solve(instance, time_limit, seed).routes, self.name, deadline.elapsed())
+        if instance.num_targets >= self.large_targets or instance.num_targets == 0:
+            # Large: decompose, or PyVRP from its own start (insertion takes seconds there and
+            # measured far below both: J 509 against 880-1019 at N = 1000 with light demands).
+            plan = self.choose(instance).solve(instance, time_limit, seed)
+            return Plan(plan.routes, self.name, deadline.elapsed())
         from .insertion import CheapestInsertionPlanner
+        from .pyvrp_planner import PyVRPPlanner
         from .subproblems import PlanState
+
+        search = PyVRPPlanner(max_iterations=self.iterations)
 
         # 1. Construction: feasible, deterministic, and the fallback if the search does worse.
         start = CheapestInsertionPlanner().solve(instance, self.construction_share * time_limit, seed)

@@ -70,6 +70,10 @@ class DecomposePlanner:
     max_targets
         Most targets in one sub-problem (the group's routed targets always come in).
         Must be >= 1.
+    min_pool
+        Unserved targets a sub-problem offers its group even when its routes fill
+        ``max_targets`` (range-bound missions, where a UAV serves 50-100 light targets).
+        Must be >= 0.
     iterations
         PyVRP iterated-local-search iterations per sub-problem solve (the work limit
         of one solve). Must be >= 1.
@@ -91,6 +95,7 @@ class DecomposePlanner:
     name: str = "decompose"
     group_size: int = 6
     max_targets: int = 400
+    min_pool: int = 200
     iterations: int = 300
     rounds: int = 0
     workers: int = 1
@@ -101,6 +106,8 @@ class DecomposePlanner:
         for field in ("group_size", "max_targets", "iterations", "workers"):
             if getattr(self, field) < 1:
                 raise ValueError(f"{field} must be >= 1.")
+        if self.min_pool < 0:
+            raise ValueError("min_pool must be >= 0.")
         if self.rounds < 0:
             raise ValueError("rounds must be >= 0 (0: until the time limit).")
         if not 0 <= self.exchange_share < 1:
@@ -122,11 +129,14 @@ class DecomposePlanner:
                 # 1. Group neighbouring UAVs (round 0: sweep sectors; then route barycentres).
                 rng = np.random.default_rng([seed, round_])
                 groups = group_uavs(anchors, self.group_size, rng)
-                problems = sub_problems(state, anchors, groups, self.max_targets)
+                problems = sub_problems(state, anchors, groups, self.max_targets, self.min_pool)
                 # 2. Solve the independent sub-problems (warm-started from their current routes).
                 seeds = rng.integers(0, 2**31, size=len(problems))
                 warm = round_ > 0
-                tasks = [(p, stop_at, int(s), self.iterations, warm) for p, s in zip(problems, seeds, strict=True)]
+                stops = _fair_stops(time.perf_counter(), stop_at, len(problems), self.workers)
+                tasks = [
+                    (p, stop, int(s), self.iterations, warm) for p, stop, s in zip(problems, stops, seeds, strict=True)
+                ]
                 results = pool.map(_solve, tasks) if pool is not None else map(_solve, tasks)
                 # 3. Accept each group's routes, in group order, where J does not drop.
                 for problem, routes in zip(problems, results, strict=True):
@@ -145,6 +155,16 @@ class DecomposePlanner:
             if self.on_progress is not None:
                 self.on_progress("exchange", state.objective())
         return state.plan(self.name, deadline.elapsed())
+
+
+def _fair_stops(now: float, stop_at: float, tasks: int, workers: int) -> list[float]:
+    """Absolute stop times of a round's ``tasks`` solves: wave w of ``workers`` solves stops at
+    ``now + (w + 1) / waves * (stop_at - now)``, so that a slow early solve (a loaded machine, the
+    construction's from-scratch solves) cannot take the time of the later ones, which would then
+    return their groups' routes unchanged: empty ones in the construction, stranding their targets.
+    A solve that ends early leaves its time to the next wave (the stops are absolute)."""
+    waves = -(-tasks // workers)
+    return [now + (i // workers + 1) / waves * (stop_at - now) for i in range(tasks)]
 
 
 def _pool(workers: int) -> Executor | None:

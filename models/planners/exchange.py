@@ -9,7 +9,8 @@ neighbouring routes, seldom finds such a move, because it takes two steps
 u may lie outside the group's cell (for example close to the depot, where every
 route passes). This module makes those moves directly over the whole plan:
 
-* **insert** u into route k where its payload and range still allow it;
+* **insert** u into route k where its payload and range still allow it (route k: one that passes
+  near u, or any with payload and range to spare for the detour, an empty UAV's included);
 * **swap** t on route k for u, u inserted at its cheapest place in the route
   without t.
 
@@ -127,13 +128,35 @@ class _Routes:
                 break
             _, near = tree.query(ins.points[u], k=nearest)
             best_gain, best_move = TOLERANCE, None
-            for k in np.unique(owner[np.atleast_1d(near)]):
+            for k in np.union1d(owner[np.atleast_1d(near)], self._room_for(u)):
                 gain, move = self._best_move(int(k), int(u))
                 if gain > best_gain:
                     best_gain, best_move = gain, move
             if best_move is not None and self._apply(*best_move):
                 moved = True
         return moved
+
+    def _room_for(self, u: int) -> np.ndarray:
+        """The routes that may take u by an insert: payload room for its demand, and range room for a
+        lower bound on the detour through u, ``2 g - l`` (g: the straight distance from u to the route's
+        nearest node, l: the route's longest leg; any leg a -> b gives d(a, u) + d(u, b) - d(a, b) >= that).
+
+        When the range binds, the routes near u are often full while one farther off (an empty UAV at
+        its base, a route with range to spare) could still fly to u; without these, u stays stranded."""
+        ins = self.ins
+        spare = ins.range - self.length
+        room = (self.load + ins.demand[u] <= ins.capacity + TOLERANCE) & (spare > TOLERANCE)
+        if not room.any():
+            return np.zeros(0, dtype=int)
+        candidates = np.flatnonzero(room)
+        keep = []
+        for k in candidates:
+            nodes = self._nodes(int(k), self.routes[k])
+            gap = np.linalg.norm(ins.points[nodes] - ins.points[u], axis=1).min()
+            longest = self._legs(int(k), self.routes[k]).max(initial=0.0)
+            if 2 * gap - longest <= spare[k] + TOLERANCE:
+                keep.append(k)
+        return np.array(keep, dtype=int)
 
     def _best_move(self, k: int, u: int) -> tuple[float, tuple | None]:
         """The best move of target u onto route k: (gain in J, (k, u, positions removed)).

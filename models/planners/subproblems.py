@@ -146,12 +146,16 @@ def group_uavs(anchors: np.ndarray, size: int, rng: np.random.Generator) -> list
     return groups
 
 
-def sub_problems(state: PlanState, anchors: np.ndarray, groups, max_targets: int) -> list[SubProblem]:
+def sub_problems(
+    state: PlanState, anchors: np.ndarray, groups, max_targets: int, min_pool: int = 0
+) -> list[SubProblem]:
     """One sub-problem per group: its UAVs, their targets and the unserved targets of their cells.
 
     An unserved target belongs to the cell of its nearest anchor. A group keeps
-    at most ``max_targets`` targets: all on its routes, then its cells' unserved
-    targets by decreasing prize / demand (ties: nearest first).
+    at most ``max(max_targets, routed + min_pool)`` targets: all ``routed`` ones on its routes,
+    then its cells' unserved targets by decreasing prize / demand (ties: nearest first). So a
+    group whose routes fill ``max_targets`` (light demands: 75 targets per UAV) still sees
+    ``min_pool`` unserved targets it could take in.
     """
     ins = state.instance
     unserved = np.flatnonzero(~state.served)
@@ -161,7 +165,7 @@ def sub_problems(state: PlanState, anchors: np.ndarray, groups, max_targets: int
     for group in groups:
         on_routes = [i for k in group for i in state.routes[k]]
         pool = unserved[np.isin(cell, group)]
-        room = max(0, max_targets - len(on_routes))
+        room = max(min_pool, max_targets - len(on_routes))
         pool = pool[np.argsort(-ratio[pool], kind="stable")[:room]]
         targets = np.array(sorted(on_routes) + sorted(pool.tolist()), dtype=int)
         problems.append(_sub_problem(state, group, targets))
