@@ -463,8 +463,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--planner",
         default="auto",
-        help="planner name (see `uavplan planners`; default auto: pyvrp for small missions, decompose for "
-        "large ones); NAME:key=value:... sets its options",
+        help="planner name (see `uavplan planners`; default auto: insertion then pyvrp for small missions, "
+        "decompose or pyvrp for large ones); NAME:key=value:... sets its options",
     )
     p.add_argument("--time-limit", type=_positive_float, default=10.0, help="seconds (default 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")

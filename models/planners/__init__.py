@@ -421,7 +421,8 @@ def _decompose(models: LearnedModels) -> Planner:
 
 
 def _auto(models: LearnedModels) -> Planner:
-    """``auto``: ``pyvrp`` for small missions, ``decompose`` for large ones (thresholds in docs/benchmarks.md)."""
+    """``auto``: insertion then warm-started ``pyvrp`` for small missions, ``decompose`` (or ``pyvrp`` when the
+    range binds) for large ones (:mod:`models.planners.auto`; measurements in docs/benchmarks.md)."""
     from .auto import AutoPlanner
 
     return AutoPlanner()
