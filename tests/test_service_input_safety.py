@@ -314,7 +314,14 @@ def quiet(request, tmp_path_factory):
     else:
         databases = _pg_database()
         url = next(databases)
-    settings_ = make_settings(url, tmp_path_factory.mktemp("w"), embedded_worker=False, max_queue_depth=100_000)
+    settings_ = make_settings(
+        url,
+        tmp_path_factory.mktemp("w"),
+        embedded_worker=False,
+        max_queue_depth=100_000,
+        webhook_allowed_hosts="*.test",
+        webhook_secret="fuzz-secret",
+    )
     try:
         with TestClient(create_app(settings_)) as client:
             yield client
@@ -341,7 +348,10 @@ def _path_part(text: str) -> str:
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(odd=ODD, field=st.sampled_from(["target", "uav", "planner", "callback", "zone", "replan", "retrain"]))
+@given(
+    odd=ODD,
+    field=st.sampled_from(["target", "uav", "planner", "callback", "callback-host", "zone", "replan", "retrain"]),
+)
 def test_fuzzed_body_strings_are_never_a_500(quiet, odd, field):
     """Any string in a body field is answered 2xx or 4xx, never 5xx, and the answer is JSON."""
     if field == "replan":
@@ -354,6 +364,7 @@ def test_fuzzed_body_strings_are_never_a_500(quiet, odd, field):
             "uav": lambda: _plan_with(("fleet", 0, "id"), odd),
             "planner": lambda: _plan(planner=odd),
             "callback": lambda: _plan(callback_url=odd),
+            "callback-host": lambda: _plan(callback_url=f"https://{odd}.test:{odd}/x"),
             "zone": lambda: _plan(no_fly_zones=[{"type": "Feature", "properties": {odd: odd}, "geometry": _SQUARE}]),
         }[field]()
         answer = post_json(quiet, "/plan?wait=false", body)
@@ -362,7 +373,7 @@ def test_fuzzed_body_strings_are_never_a_500(quiet, odd, field):
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(odd=ODD, where=st.sampled_from(["mission", "map", "token", "limit", "skip", "run", "client"]))
+@given(odd=ODD, where=st.sampled_from(["mission", "map", "token", "limit", "skip", "run", "client", "uav"]))
 def test_fuzzed_path_and_query_are_never_a_500(quiet, odd, where):
     """Any text as a path id, a share token or a numeric query parameter is a 4xx or a 2xx, never 5xx."""
     part = _path_part(odd) or "x"
@@ -374,6 +385,7 @@ def test_fuzzed_path_and_query_are_never_a_500(quiet, odd, where):
         "skip": ("GET", f"/missions?skip={part}"),
         "run": ("GET", f"/admin/training-runs/{part}"),
         "client": ("DELETE", f"/admin/api-keys/{part}"),
+        "uav": ("GET", f"/missions/abc/uavs/{part}/mission.plan?token={part}"),
     }[where]
     answer = quiet.request(method, path, headers=ADMIN)
     assert answer.status_code < 500, answer.text
