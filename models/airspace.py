@@ -13,8 +13,9 @@ square of all vertices:
 
 1. **Routing obstacles.** When the merged obstacles have more than ``max_corners`` convex corners,
    each is simplified outward (Douglas-Peucker by a tolerance ``t``, then grown by ``t``, and
-   checked to cover the obstacle), ``t`` growing by a quarter until the corners fit. Routes then keep at most
-   ``2 t`` (:attr:`Airspace.simplified_by`) more clearance than ``margin`` asks, never less.
+   checked to cover the obstacle), ``t`` growing until the corners fit. Routes then keep at most
+   ``5 t`` (``t`` = :attr:`Airspace.simplified_by`: ``t`` from the simplification, up to ``2 x 2 t``
+   from the mitre joins of the regrowth) more clearance than ``margin`` asks, never less.
    :meth:`Airspace.zone_of` (which zone a target lies in) reads the exact buffered zones.
 2. A segment is *free* when it meets no routing obstacle's interior: one prepared-polygon
    ``intersects`` over the obstacles shrunk by :data:`EPS`, vectorised over chunks of segments.
@@ -66,8 +67,12 @@ _SEGMENTS = 100_000
 _ROWS = 256
 #: Point pairs up to which every pair's leg is tested (beyond: bases and near pairs only).
 _EXACT_PAIRS = 150_000
-#: Nearest points of each point whose legs are always tested.
+#: Nearest points of each point whose legs are always tested (past _EXACT_PAIRS).
 _NEAR = 48
+#: Nearest tangent legs to corners of each point that are tested (past _EXACT_PAIRS).
+_SIGHT = 96
+#: Nearest corners in sight of a point that its far legs may end through (past _EXACT_PAIRS).
+_FAR = 8
 
 
 class AirspaceTooComplex(ValueError):
@@ -152,7 +157,7 @@ class Airspace:
     @property
     def simplified_by(self) -> float:
         """The outward simplification tolerance of the routing obstacles (planning units); routes keep
-        at most twice this more clearance than ``margin``."""
+        at most five times this more clearance than ``margin``."""
         return self._routing[1]
 
     @cached_property
@@ -211,9 +216,12 @@ class Airspace:
             ok[s : s + _SEGMENTS] = ~shapely.intersects(self._shrunk, lines)
         return ok
 
-    def _tangent(self, points: np.ndarray, deadline: float | None) -> tuple[np.ndarray, np.ndarray]:
+    def _tangent(
+        self, points: np.ndarray, deadline: float | None, nearest: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (point, corner) whose leg is tangent at the corner: both its ring neighbours lie on
-        one side of the line (or on it); (P, 2) -> two (M,) index arrays."""
+        one side of the line (or on it), at most the ``nearest`` closest per point (all with None);
+        (P, 2) -> two (M,) index arrays."""
         corner, prev, nxt = self._corner_rings
         rows, cols = [], []
         for r in range(0, len(points), _ROWS):
@@ -221,15 +229,20 @@ class Airspace:
             d = points[r : r + _ROWS, None, :] - corner[None, :, :]  # [R, V, 2] corner -> point
             side = _cross(d, prev - corner) * _cross(d, nxt - corner) >= 0  # [R, V]
             side &= (d != 0).any(-1)  # not the corner itself
+            if nearest is not None and nearest < side.shape[1]:
+                length = np.where(side, np.hypot(d[..., 0], d[..., 1]), np.inf)
+                cut = np.partition(length, nearest - 1, axis=1)[:, nearest - 1 : nearest]  # [R, 1]
+                side &= length <= cut
             i, j = np.nonzero(side)
             rows.append(i + r)
             cols.append(j)
         return np.concatenate(rows or [np.zeros(0, int)]), np.concatenate(cols or [np.zeros(0, int)])
 
-    def _sight(self, points: np.ndarray, deadline: float | None = None) -> csr_matrix:
-        """Lengths from each point to each corner it sees along a tangent leg; (P, 2) -> sparse (P, V)."""
+    def _sight(self, points: np.ndarray, deadline: float | None = None, nearest: int | None = None) -> csr_matrix:
+        """Lengths from each point to each corner it sees along a tangent leg (of its ``nearest``
+        closest tangent legs; all with None); (P, 2) -> sparse (P, V)."""
         c = self.corners
-        i, j = self._tangent(points, deadline)
+        i, j = self._tangent(points, deadline, nearest)
         ok = self.free(points[i], c[j], deadline)
         i, j = i[ok], j[ok]
         length = np.hypot(*(points[i] - c[j]).T)
@@ -268,63 +281,111 @@ class Airspace:
         """Obstacle-avoiding shortest-path lengths between all points, (P, 2) -> (P, P), planning units.
 
         Symmetric with a zero diagonal; ``inf`` for a pair no path joins (a point in a zone).
-        Exact for every pair up to :data:`_EXACT_PAIRS` pairs; beyond, exact for the pairs with one
-        of the ``hubs`` (point indices, e.g. the bases) and each point's :data:`_NEAR` nearest, and the
-        corner-path length (never shorter than the leg flown) for the far pairs of other points.
+        Exact up to :data:`_EXACT_PAIRS` pairs of points outside the obstacles. Beyond, whether a
+        leg flies straight is tested for the pairs with one of the ``hubs`` (point indices, e.g. the
+        bases) and each point's :data:`_NEAR` nearest; a point joins only its :data:`_SIGHT` nearest
+        tangent corners, and a far leg (of two other points) ends through one of the :data:`_FAR`
+        nearest corners either end sees; then the far legs priced more than 1 % above straight are
+        tested too, largest excess first, while 60 % of the time left to ``deadline`` lasts (all of
+        them without a deadline), and fly straight where free. Every length is that of a real path
+        around the obstacles, so never shorter than the leg flown (:meth:`path` flies straight
+        where it can).
         Raises :class:`AirspaceTooComplex` past ``deadline`` (``time.monotonic()``) or ``max_bytes``.
         """
         points = np.asarray(points, dtype=float).reshape(-1, 2)
-        p = len(points)
-        if self._shrunk is None or p == 0:
+        if self._shrunk is None or len(points) == 0:
             return np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))
-        v = len(self.corners)
+        unique, inverse = np.unique(points, axis=0, return_inverse=True)  # bases often coincide
+        if len(unique) < len(points):
+            is_hub = np.zeros(len(unique), dtype=bool)
+            is_hub[inverse.ravel()[np.asarray(hubs, dtype=int)]] = True
+            inner = self.distance_matrix(unique, deadline, np.flatnonzero(is_hub))
+            return inner[np.ix_(inverse.ravel(), inverse.ravel())]
+        p, v = len(points), len(self.corners)
         self._bound(5 * p * p * 8 + 2 * p * v * 8 + 2 * v * v * 8, f"{p} points and {v} corners")
         _check(deadline, "placing the zones")
-        direct = np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))  # [P, P]
+        out = np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))  # [P, P] straight
         # 0. A point inside an obstacle reaches nothing: only the others are looked at.
         inside = shapely.contains_xy(self._shrunk, points[:, 0], points[:, 1])
-        out = direct
         out[inside, :] = np.inf
         out[:, inside] = np.inf
         np.fill_diagonal(out, 0.0)
         outside = np.flatnonzero(~inside)
-        # 1. Which pairs fly straight: each unordered pair tested once, or, past _EXACT_PAIRS, the
-        #    pairs with a hub and each point's _NEAR nearest; the
-        #    others are priced by their corner path (an upper bound on the leg flown, step 2).
-        a, b = np.triu_indices(len(outside), 1)
-        i, j = outside[a], outside[b]
-        tested = _near_pairs(points, i, j, hubs) if len(i) > _EXACT_PAIRS else np.ones(len(i), dtype=bool)
-        blocked = ~tested
-        blocked[tested] = ~self.free(points[i[tested]], points[j[tested]], deadline)
-        i, j = i[blocked], j[blocked]
-        if len(i) == 0:
+        n = len(outside)
+        exact = n * (n - 1) // 2 <= _EXACT_PAIRS
+        # 1. Which legs fly straight: every pair, or (past _EXACT_PAIRS) those with a hub and each
+        #    point's _NEAR nearest (indices into ``outside``, a < b).
+        if exact:
+            a, b = np.triu_indices(n, 1)
+        else:
+            a, b = _near_pairs(points[outside], np.isin(outside, np.asarray(hubs, dtype=int)))
+        tested_a, tested_b = a, b
+        blocked = ~self.free(points[outside[a]], points[outside[b]], deadline)
+        a, b = a[blocked], b[blocked]
+        if exact and len(a) == 0:
             return out
-        # 2. The others go corner to corner: via(p, q) = min_v (min_u A[p, u] + D[u, v]) + A[q, v].
-        sight = self._sight(points[outside], deadline)  # sparse [P outside, V]
-        row = np.full(p, -1)
-        row[outside] = np.arange(len(outside))
+        # 2. The others go corner to corner: via(p, q) = min_v (min_u A[p, u] + D[u, v]) + A[q, v],
+        #    A the sight matrix (tangent legs; past _EXACT_PAIRS each point's _SIGHT nearest).
+        sight = self._sight(points[outside], deadline, None if exact else _SIGHT)  # sparse [n, V]
         corner_dist, _ = self._corner_paths(deadline)  # [V, V]
-        to_corner = np.full((p, v), np.inf)  # [P, V] shortest p -> corner v
-        for n, r in enumerate(outside):
-            if n % 64 == 0:
+        to_corner = np.full((n, v), np.inf)  # [n, V] shortest p -> corner v
+        for r in range(n):
+            if r % 64 == 0:
                 _check(deadline, "joining the targets to the corners")
-            cols, lengths = _row(sight, n)
+            cols, lengths = _row(sight, r)
             if len(cols):
                 to_corner[r] = (lengths[:, None] + corner_dist[cols]).min(0)
-        via = np.full(len(i), np.inf)  # per blocked pair (i < j)
-        order = np.argsort(j, kind="stable")
-        i, j = i[order], j[order]
-        bounds = np.searchsorted(j, np.arange(p + 1))
-        for n, q in enumerate(outside):
+        inner = out[np.ix_(outside, outside)]  # [n, n] a copy
+        if not exact:  # far legs: through one of q's _FAR nearest corners in sight, from either end
+            for q in range(n):
+                if q % 64 == 0:
+                    _check(deadline, "pricing the far legs")
+                cols, lengths = _row(sight, q)
+                if len(cols) > _FAR:
+                    keep = np.argpartition(lengths, _FAR - 1)[:_FAR]
+                    cols, lengths = cols[keep], lengths[keep]
+                far = (to_corner[:, cols] + lengths[None, :]).min(1) if len(cols) else np.inf
+                inner[:, q] = far
+            np.minimum(inner, inner.T, out=inner)
+            straight = np.hypot(*(points[outside[tested_a]] - points[outside[tested_b]]).T)
+            inner[tested_a, tested_b] = inner[tested_b, tested_a] = straight  # free until shown blocked
+            np.fill_diagonal(inner, 0.0)
+        via = np.full(len(a), np.inf)  # per blocked tested pair (a < b)
+        order = np.argsort(b, kind="stable")
+        a, b = a[order], b[order]
+        bounds = np.searchsorted(b, np.arange(n + 1))
+        for q in range(n):
             lo, hi = bounds[q], bounds[q + 1]
-            cols, lengths = _row(sight, n)
-            if n % 64 == 0:
+            if q % 64 == 0:
                 _check(deadline, "joining the corners to the targets")
+            cols, lengths = _row(sight, q)
             if hi > lo and len(cols):
-                via[lo:hi] = (to_corner[np.ix_(i[lo:hi], cols)] + lengths[None, :]).min(1)
-        out[i, j] = via
-        out[j, i] = via
+                via[lo:hi] = (to_corner[np.ix_(a[lo:hi], cols)] + lengths[None, :]).min(1)
+        inner[a, b] = inner[b, a] = via
+        if not exact:
+            self._straighten_far(points[outside], inner, tested_a, tested_b, deadline)
+        out[np.ix_(outside, outside)] = inner
         return out
+
+    def _straighten_far(
+        self, points: np.ndarray, dist: np.ndarray, tested_a: np.ndarray, tested_b: np.ndarray, deadline: float | None
+    ) -> None:
+        """Test the far legs priced more than 1 % above straight, the largest excess first, and fly
+        straight those found free (in place), until 60 % of the time left to ``deadline`` is used."""
+        straight = np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))  # [n, n]
+        candidate = np.triu(dist > straight * (1 + 1e-2), 1)
+        candidate[tested_a, tested_b] = False
+        a, b = np.nonzero(candidate)
+        del candidate
+        order = np.argsort(straight[a, b] - dist[a, b], kind="stable")  # largest excess first
+        a, b = a[order], b[order]
+        soft = None if deadline is None else time.monotonic() + 0.6 * max(deadline - time.monotonic(), 0.0)
+        for s in range(0, len(a), _SEGMENTS):
+            if soft is not None and time.monotonic() > soft:
+                break  # the rest keep their corner paths (upper bounds)
+            ca, cb = a[s : s + _SEGMENTS], b[s : s + _SEGMENTS]
+            ok = self.free(points[ca], points[cb], deadline)
+            dist[ca[ok], cb[ok]] = dist[cb[ok], ca[ok]] = straight[ca[ok], cb[ok]]
 
     def metric(
         self, points: np.ndarray, ceiling: float, deadline: float | None = None, hubs: Sequence[int] | np.ndarray = ()
@@ -369,19 +430,20 @@ class Airspace:
         return np.vstack([legs[0], *(leg[1:] for leg in legs[1:])])
 
 
-def _near_pairs(points: np.ndarray, i: np.ndarray, j: np.ndarray, hubs: Sequence[int] | np.ndarray) -> np.ndarray:
-    """Which pairs (i[n], j[n]) have a hub or are among one end's :data:`_NEAR` nearest points; (M,) bool."""
+def _near_pairs(points: np.ndarray, hub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs (a < b) with a hub (``hub``: (P,) bool) or among one end's :data:`_NEAR` nearest points."""
     from scipy.spatial import cKDTree
 
-    near = np.zeros((len(points), len(points)), dtype=bool)
-    k = min(_NEAR + 1, len(points))
+    p = len(points)
+    k = min(_NEAR + 1, p)
     _, nearest = cKDTree(points).query(points, k=k)  # [P, k], itself first
-    near[np.repeat(np.arange(len(points)), k), nearest.ravel()] = True
-    near |= near.T
-    at = np.asarray(hubs, dtype=int)
-    near[at, :] = True
-    near[:, at] = True
-    return near[i, j]
+    a, b = np.repeat(np.arange(p), k), np.asarray(nearest).reshape(-1)
+    hubs = np.flatnonzero(hub)
+    a = np.concatenate([a, np.repeat(hubs, p)])
+    b = np.concatenate([b, np.tile(np.arange(p), len(hubs))])
+    a, b = np.minimum(a, b), np.maximum(a, b)
+    pairs = np.unique(a[a < b] * p + b[a < b])
+    return pairs // p, pairs % p
 
 
 def _check(deadline: float | None, doing: str) -> None:

@@ -58,12 +58,15 @@ def main() -> None:
     parser.add_argument("--zones", type=int, default=200)
     parser.add_argument("--vertices", type=int, default=100)
     parser.add_argument("--budget", type=float, default=10.0)
+    parser.add_argument("--max-mb", type=float, default=AirspaceLimits.max_mb, help="AIRSPACE_MAX_MB")
+    parser.add_argument("--share", type=float, default=AirspaceLimits.share, help="AIRSPACE_SHARE")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     body = request(args.targets, args.uavs, args.zones, args.vertices, args.seed, args.budget)
     t0 = time.perf_counter()
     try:
-        result = plan_mission(body, time_budget_s=args.budget, overhead_s=0.3, seed=0)
+        limits = AirspaceLimits(share=args.share, max_mb=args.max_mb)
+        result = plan_mission(body, time_budget_s=args.budget, overhead_s=0.3, seed=0, airspace=limits)
     except AirspaceTooComplex as exc:
         print(f"failed after {time.perf_counter() - t0:.1f} s: airspace_too_complex: {exc}")
         result = None

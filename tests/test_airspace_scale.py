@@ -71,24 +71,27 @@ def test_a_few_zones_are_not_simplified():
     assert sorted(map(tuple, air.corners)) == [(0.2, 0.2), (0.2, 0.4), (0.4, 0.2), (0.4, 0.4)]
 
 
-def test_far_legs_are_upper_bounds_and_near_legs_exact(monkeypatch):
-    """Past _EXACT_PAIRS, legs with a hub and near legs are exact; far legs are at least the exact
-    length (a corner path, never shorter than the leg flown)."""
+def test_past_the_exact_pairs_every_leg_is_a_real_path(monkeypatch):
+    """Past _EXACT_PAIRS no leg is shorter than the exact one (each is a path around the zones), tested
+    free legs (with a hub, or near) are straight, and the far legs stay close to exact."""
     rng = np.random.default_rng(4)
     zones = random_zones(rng, 8, 12, (0.03, 0.06))
     points = rng.uniform(0, 1, (120, 2))
     exact = Airspace(zones, margin=0.005).distance_matrix(points)
-    monkeypatch.setattr(airspace_module, "_EXACT_PAIRS", 0)
-    monkeypatch.setattr(airspace_module, "_NEAR", 5)
+    for name, value in (("_EXACT_PAIRS", 0), ("_NEAR", 5), ("_SIGHT", 12), ("_FAR", 3)):
+        monkeypatch.setattr(airspace_module, name, value)
     hubs = np.arange(110, 120)
     near = Airspace(zones, margin=0.005).distance_matrix(points, hubs=hubs)
     finite = np.isfinite(exact)
+    np.testing.assert_array_equal(np.isfinite(near), finite)
     assert (near[finite] >= exact[finite] - 1e-9).all()
-    np.testing.assert_allclose(near[hubs][:, finite[hubs[0]]], exact[hubs][:, finite[hubs[0]]], atol=1e-9)
-    tested = airspace_module._near_pairs(points, *np.nonzero(np.ones((120, 120), dtype=bool)), hubs).reshape(120, 120)
-    both = tested & finite
-    np.testing.assert_allclose(near[both], exact[both], atol=1e-9)
-    assert (near[~tested & finite] > exact[~tested & finite] + 1e-9).any(), "some far legs are priced by corners"
+    straight = np.hypot(*(points[:, None] - points[None]).transpose(2, 0, 1))
+    h, q = np.repeat(hubs, 120), np.tile(np.arange(120), len(hubs))
+    free = Airspace(zones, margin=0.005).free(points[h], points[q]) & finite[h, q]
+    np.testing.assert_allclose(near[h[free], q[free]], straight[h[free], q[free]])
+    excess = near[finite & (exact > 0)] / exact[finite & (exact > 0)] - 1
+    assert excess.mean() < 0.05, excess.mean()
+    assert (excess > 1e-9).any(), "some far legs are priced by corner paths"
 
 
 def test_the_flown_path_is_free_and_as_long_as_the_matrix_says():
