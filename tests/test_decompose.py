@@ -206,9 +206,10 @@ def test_auto_switches_to_decompose_at_its_threshold():
     assert AutoPlanner(workers=2).choose(mission(1000, 20, 0)).workers == 2
 
 
-def test_auto_plan_is_the_better_of_insertion_and_warm_started_pyvrp():
-    """Below the threshold auto returns PyVRP's plan warm-started from insertion's (same work limit)
-    unless insertion's own plan has a higher J, labelled auto."""
+def test_auto_plan_is_the_best_of_insertion_cold_pyvrp_and_its_warm_continuation():
+    """Below the threshold auto returns the best by J of insertion's plan, cold PyVRP's (seed s) and
+    PyVRP's warm-started from the better of those two (seed s + 1), with the same work limits,
+    labelled auto."""
     from models.planners.insertion import CheapestInsertionPlanner
 
     instance = mission(30, 3, 4)
@@ -217,10 +218,16 @@ def test_auto_plan_is_the_better_of_insertion_and_warm_started_pyvrp():
     assert plan.planner == "auto"
     assert isinstance(small.choose(instance), PyVRPPlanner)
     assert violations(instance, plan) == []
+
+    def j(p):
+        return evaluate(instance, p).objective
+
     start = CheapestInsertionPlanner().solve(instance, 30.0, 3)
-    searched = PyVRPPlanner(max_iterations=200).solve(instance, 30.0, 3, initial=start)
-    best = max((searched, start), key=lambda p: evaluate(instance, p).objective)
-    assert plan.routes == best.routes
+    cold = PyVRPPlanner(max_iterations=200).solve(instance, 30.0, 3)
+    base = cold if j(cold) >= j(start) else start
+    warm = PyVRPPlanner(max_iterations=200).solve(instance, 30.0, 4, initial=base)
+    assert j(plan) == pytest.approx(max(j(start), j(cold), j(warm)))
+    assert plan.routes in (start.routes, cold.routes, warm.routes)
     large = AutoPlanner(large_targets=30, whole_targets=0)
     assert isinstance(large.choose(instance), DecomposePlanner)
 

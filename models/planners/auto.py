@@ -1,21 +1,24 @@
 """``auto``: the default planner, built so that no kind of mission makes it collapse.
 
-Small missions (below ``large_targets`` targets) get a two-member portfolio:
+Small missions (below ``large_targets`` targets) get a portfolio run in turn:
 
 1. **Construction**: greedy cheapest insertion by the gain in J
    (:class:`~models.planners.insertion.CheapestInsertionPlanner`; milliseconds at N = 100).
-2. **Search**: PyVRP on the whole mission, warm-started from that construction
-   (:meth:`~models.planners.pyvrp_planner.PyVRPPlanner.solve` with ``initial``), for the rest
-   of the time limit.
-3. **Choice**: the better of the two plans by the exact objective J (Eq. (1), balance term
-   included, which PyVRP does not see).
+2. **Cold search**: PyVRP on the whole mission from its own start (a random solution improved by
+   one local search) for ``cold_share`` of the time left.
+3. **Continuation**: PyVRP again, warm-started (``initial``) from the better of the two plans so
+   far by J, for the rest of the time.
+4. **Choice**: the best plan by the exact objective J (Eq. (1), balance term included, which
+   PyVRP does not see).
 
-Why: cold PyVRP (a random start improved by one local search) collapses on tight
-prize-dominated missions. On Chao TOP ``p4.3.b`` (alpha = 0, three UAVs, tmax 20) it collects 12
-at 3 s where insertion alone collects the best known 38: its penalty search never gets back to
-the few feasible tours. Warm-started from insertion's plan it starts from a feasible solution and
-keeps the best feasible one, so it returns 38; measured figures in docs/benchmarks.md ("A
-default planner that never collapses").
+Why: cold PyVRP collapses on tight prize-dominated missions. On Chao TOP ``p4.3.b`` (alpha = 0,
+three UAVs, tmax 20) it collects 12 at 3 s where insertion alone collects the best known 38: its
+penalty search never gets back to the few feasible tours. Warm-started from insertion's plan it
+keeps a feasible solution and returns 38. But warm-starting the whole search from insertion's
+plan lowered J on the paper's missions (N = 200, K = 6, 5 s: below cold PyVRP on 3 of 3, sum
+414.5 against 417.6), while the cold half followed by a warm continuation from the better plan
+was not (418.8) and kept 38 on p4.3.b. Figures: docs/benchmarks.md ("A default planner that
+never collapses").
 
 Large missions (from ``large_targets`` on) go to the decomposition planner
 (:mod:`models.planners.decompose`) when the fleet's payload binds (the targets' demands add up
@@ -39,6 +42,9 @@ from .base import Deadline, Planner
 
 __all__ = ["AutoPlanner", "payload_binds"]
 
+#: A PyVRP search is not started with less than this many seconds left.
+_MIN_SEARCH_S = 0.05
+
 
 def payload_binds(instance: Instance) -> bool:
     """Whether the fleet's payload can bind: the targets' demands add up to more than the UAVs'
@@ -60,6 +66,9 @@ class AutoPlanner:
     whole_targets
         Large missions whose payload cannot bind (total demand within the fleet's total capacity)
         go to PyVRP on the whole mission up to this many targets, to ``decompose`` above. Must be >= 0.
+    cold_share
+        Share of the time left after the construction that the cold PyVRP search gets, in (0, 1);
+        the warm continuation gets the rest.
     construction_share
         Most of the time limit the insertion construction of a small mission may take, in
         (0, 1); it stops early with a feasible partial plan (it needs 0.01 s at N = 100).
@@ -77,6 +86,7 @@ class AutoPlanner:
     large_targets: int = 500
     whole_targets: int = 3000
     construction_share: float = 0.2
+    cold_share: float = 0.5
     iterations: int | None = None
     workers: int = 1
     on_progress: Callable[[str, float | None], None] | None = None
@@ -86,8 +96,9 @@ class AutoPlanner:
             raise ValueError("large_targets must be >= 1.")
         if self.whole_targets < 0:
             raise ValueError("whole_targets must be >= 0.")
-        if not 0 < self.construction_share < 1:
-            raise ValueError("construction_share must be in (0, 1).")
+        for field in ("construction_share", "cold_share"):
+            if not 0 < getattr(self, field) < 1:
+                raise ValueError(f"{field} must be in (0, 1).")
         if self.workers < 1:
             raise ValueError("workers must be >= 1.")
 
@@ -117,13 +128,19 @@ class AutoPlanner:
 
         search = PyVRPPlanner(max_iterations=self.iterations)
 
-        # 1. Construction: feasible, deterministic, and the fallback if the search does worse.
+        def objective(plan: Plan) -> float:
+            return PlanState(instance, plan).objective()
+
+        # 1. Construction: feasible, deterministic, and the fallback if the searches do worse.
         start = CheapestInsertionPlanner().solve(instance, self.construction_share * time_limit, seed)
-        # 2. Search: PyVRP from that plan, for what is left (it keeps its best feasible solution).
-        left = deadline.left()
         plans = [start]
-        if left > 0:
-            plans.insert(0, search.solve(instance, left, seed, initial=start))
-        # 3. Choice by the exact J (ties: the search's plan, listed first).
-        best = max(plans, key=lambda plan: PlanState(instance, plan).objective())
+        # 2. Cold search: PyVRP from its own start (it keeps its best feasible solution).
+        if deadline.left() > _MIN_SEARCH_S:
+            plans.append(search.solve(instance, self.cold_share * deadline.left(), seed))
+        # 3. Continuation from the better plan so far, for what is left.
+        base = max(reversed(plans), key=objective)  # ties: the search's plan
+        if deadline.left() > _MIN_SEARCH_S:
+            plans.append(search.solve(instance, deadline.left(), seed + 1, initial=base))
+        # 4. Choice by the exact J (ties: the latest plan).
+        best = max(reversed(plans), key=objective)
         return Plan(best.routes, self.name, deadline.elapsed())
