@@ -65,6 +65,8 @@ MAX_BYTES = 2 * 1024**3
 _SEGMENTS = 100_000
 #: Rows per chunk of the dense candidate tests (rows x corners booleans at once).
 _ROWS = 256
+#: Floats of one chunk of the min-plus products (bounds their memory to ~8 x this bytes).
+_CELLS = 4_000_000
 #: Point pairs up to which every pair's leg is tested (beyond: bases and near pairs only).
 _EXACT_PAIRS = 150_000
 #: Nearest points of each point whose legs are always tested (past _EXACT_PAIRS).
@@ -327,25 +329,25 @@ class Airspace:
         # 2. The others go corner to corner: via(p, q) = min_v (min_u A[p, u] + D[u, v]) + A[q, v],
         #    A the sight matrix (tangent legs; past _EXACT_PAIRS each point's _SIGHT nearest).
         sight = self._sight(points[outside], deadline, None if exact else _SIGHT)  # sparse [n, V]
-        corner_dist, _ = self._corner_paths(deadline)  # [V, V]
-        to_corner = np.full((n, v), np.inf)  # [n, V] shortest p -> corner v
-        for r in range(n):
-            if r % 64 == 0:
-                _check(deadline, "joining the targets to the corners")
-            cols, lengths = _row(sight, r)
-            if len(cols):
-                to_corner[r] = (lengths[:, None] + corner_dist[cols]).min(0)
+        corner_dist, _ = self._corner_paths(deadline)
+        corner_dist = np.vstack([corner_dist, np.full((1, v), np.inf)])  # [V + 1, V]: row V, no corner
+        to_corner = np.full((n, v + 1), np.inf)  # [n, V + 1] shortest p -> corner v; column V: none
+        width = int(np.diff(sight.indptr).max(initial=0))
+        step = max(1, _CELLS // max(1, width * v))  # rows at once: [R, W, V] floats within _CELLS
+        for r in range(0, n, step):  # rows padded to their widest sight with a corner of inf
+            _check(deadline, "joining the targets to the corners")
+            cols, lengths = _padded(sight, r, r + step, v)  # [R, W]
+            if cols.shape[1]:
+                to_corner[r : r + step, :v] = (lengths[:, :, None] + corner_dist[cols]).min(1)
         inner = out[np.ix_(outside, outside)]  # [n, n] a copy
         if not exact:  # far legs: through one of q's _FAR nearest corners in sight, from either end
-            for q in range(n):
-                if q % 64 == 0:
-                    _check(deadline, "pricing the far legs")
-                cols, lengths = _row(sight, q)
-                if len(cols) > _FAR:
-                    keep = np.argpartition(lengths, _FAR - 1)[:_FAR]
-                    cols, lengths = cols[keep], lengths[keep]
-                far = (to_corner[:, cols] + lengths[None, :]).min(1) if len(cols) else np.inf
-                inner[:, q] = far
+            cols, lengths = _padded(sight, 0, n, v, nearest=_FAR)  # [n, F]
+            step = max(1, _CELLS // max(1, n * cols.shape[1]))
+            for q in range(0, n, step):
+                _check(deadline, "pricing the far legs")
+                end = slice(q, q + step)
+                # [n, Q, F] -> [n, Q]: p's way to the corner, then the corner's leg to q
+                inner[:, end] = (to_corner[:, cols[end]] + lengths[None, end, :]).min(2)
             np.minimum(inner, inner.T, out=inner)
             straight = np.hypot(*(points[outside[tested_a]] - points[outside[tested_b]]).T)
             inner[tested_a, tested_b] = inner[tested_b, tested_a] = straight  # free until shown blocked
@@ -449,6 +451,25 @@ def _near_pairs(points: np.ndarray, hub: np.ndarray) -> tuple[np.ndarray, np.nda
 def _check(deadline: float | None, doing: str) -> None:
     if deadline is not None and time.monotonic() > deadline:
         raise AirspaceTooComplex(f"the no-fly zones could not be prepared in the time given ({doing})")
+
+
+def _padded(
+    matrix: csr_matrix, start: int, stop: int, pad: int, nearest: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rows start..stop-1 of a CSR matrix as dense (columns, values), (R, W): W the widest row (or
+    ``nearest``: each row's smallest values), padded with column ``pad`` and value inf."""
+    rows = matrix[start:stop]
+    counts = np.diff(rows.indptr)
+    width = int(counts.max(initial=0)) if nearest is None else min(nearest, int(counts.max(initial=0)))
+    cols = np.full((rows.shape[0], width), pad)
+    values = np.full((rows.shape[0], width), np.inf)
+    for r in np.flatnonzero(counts):
+        c, x = _row(rows, int(r))
+        if len(c) > width:
+            keep = np.argpartition(x, width - 1)[:width]
+            c, x = c[keep], x[keep]
+        cols[r, : len(c)], values[r, : len(c)] = c, x
+    return cols, values
 
 
 def _row(matrix: csr_matrix, r: int) -> tuple[np.ndarray, np.ndarray]:
