@@ -336,3 +336,20 @@ def test_waypoints_nan_params_read_back_as_nan(tmp_path):
     request = small()
     loader = load_waypoints(uav_export(request, small_result(request), "U", "waypoints", DEFAULTS), tmp_path)
     assert math.isnan(loader.wp(1).param4)
+
+
+def test_ids_with_characters_xml_forbids_still_give_parseable_kml_and_gpx():
+    """A control character in a UAV or target id (JSON allows it, XML 1.0 does not) becomes U+FFFD:
+    the KML and the GPX still parse, and markup characters stay text."""
+    body = small().model_dump(mode="json")
+    body["targets"][0]["id"] = "T\x01<&>"
+    body["fleet"][0]["id"] = "U\x1f"
+    request = MissionCreate.model_validate(body)
+    plain = small_result(small()).model_dump(mode="json")
+    plain["uavs"][0] |= {"uav_id": "U\x1f", "targets": ["T\x01<&>", "T2"]}
+    result = MissionResult.model_validate(plain)
+    root = etree.fromstring(mission_export(request, result, "kml", DEFAULTS, "M").encode())
+    assert "1. T\ufffd<&>" in [p.findtext(f"{KML}name") for p in root.iter(f"{KML}Placemark")]
+    gpx = gpxpy.parse(mission_export(request, result, "gpx", DEFAULTS, "M"))
+    assert [r.name for r in gpx.routes] == ["U\ufffd"]
+    assert "T\ufffd<&>" in [p.name for p in gpx.routes[0].points]

@@ -12,6 +12,7 @@ import gpxpy.gpx
 
 from ..schemas import MissionCreate, MissionResult
 from .flight import flown_stops
+from .text import xml_text
 
 __all__ = ["GPX_MEDIA_TYPE", "routes_gpx"]
 
@@ -22,13 +23,13 @@ def routes_gpx(request: MissionCreate, result: MissionResult, name: str = "Missi
     """The GPX document of a mission's routes."""
     gpx = gpxpy.gpx.GPX()
     gpx.creator = "uavplan"
-    gpx.name = name
+    gpx.name = xml_text(name)
     for k, uav in enumerate(result.uavs):
         if not uav.targets:
             continue
-        route = gpxpy.gpx.GPXRoute(name=uav.uav_id, number=k + 1)
+        route = gpxpy.gpx.GPXRoute(name=xml_text(uav.uav_id), number=k + 1)
         for kind, target_id, lon, lat in flown_stops(request, k, uav):
-            label = target_id if target_id is not None else kind
+            label = xml_text(target_id) if target_id is not None else kind
             route.points.append(gpxpy.gpx.GPXRoutePoint(latitude=lat, longitude=lon, name=label, type=kind))
         gpx.routes.append(route)
     return gpx.to_xml(version="1.1")

@@ -16,6 +16,7 @@ from fastkml.geometry import LineString, MultiGeometry, Point, Polygon, create_k
 from ..mapview import PALETTE
 from ..schemas import MissionCreate, MissionResult
 from .flight import FlightDefaults, flown_stops, resolve_profile
+from .text import xml_text
 
 __all__ = ["KML_MEDIA_TYPE", "routes_kml"]
 
@@ -41,7 +42,7 @@ def routes_kml(request: MissionCreate, result: MissionResult, defaults: FlightDe
     zones = Folder(
         name="No-fly zones",
         features=[
-            Placemark(name=zone.id, style_url=StyleUrl(url="#zone"), kml_geometry=_polygon(zone.geometry))
+            Placemark(name=xml_text(zone.id), style_url=StyleUrl(url="#zone"), kml_geometry=_polygon(zone.geometry))
             for zone in mission_zones(request)
         ],
     )
@@ -50,7 +51,7 @@ def routes_kml(request: MissionCreate, result: MissionResult, defaults: FlightDe
         name="Unserved targets",
         features=[
             Placemark(
-                name=u.target_id,
+                name=xml_text(u.target_id),
                 description=f"unserved: {u.reason}",
                 kml_geometry=Point(geometry=pygeoif.Point(by_id[u.target_id].lon, by_id[u.target_id].lat)),
             )
@@ -58,7 +59,7 @@ def routes_kml(request: MissionCreate, result: MissionResult, defaults: FlightDe
             if u.target_id in by_id
         ],
     )
-    document = Document(name=name, styles=styles, features=[*folders, zones, unserved])
+    document = Document(name=xml_text(name), styles=styles, features=[*folders, zones, unserved])
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + KML(features=[document]).to_string(prettyprint=True)
 
 
@@ -72,7 +73,7 @@ def _polygon(geometry) -> Polygon | MultiGeometry:
 def _uav_folder(request: MissionCreate, result: MissionResult, k: int, defaults: FlightDefaults) -> Folder:
     uav = result.uavs[k]
     if not uav.targets:
-        return Folder(name=uav.uav_id, description="flies no route")
+        return Folder(name=xml_text(uav.uav_id), description="flies no route")
     alt = resolve_profile(request, k, defaults).cruise_alt_m
     vertices = flown_stops(request, k, uav)
     line = LineString(
@@ -81,13 +82,13 @@ def _uav_folder(request: MissionCreate, result: MissionResult, k: int, defaults:
         tessellate=False,
     )
     route = Placemark(
-        name=f"{uav.uav_id} route",
+        name=xml_text(f"{uav.uav_id} route"),
         description=f"{len(uav.targets)} targets, {uav.distance_km:.2f} km, cruise {alt:g} m above take-off",
         style_url=StyleUrl(url=f"#uav-{k}"),
         kml_geometry=line,
     )
     stops = [
-        Placemark(name=f"{n}. {target_id}", kml_geometry=Point(geometry=pygeoif.Point(lon, lat)))
+        Placemark(name=xml_text(f"{n}. {target_id}"), kml_geometry=Point(geometry=pygeoif.Point(lon, lat)))
         for n, (_, target_id, lon, lat) in enumerate((v for v in vertices if v[0] == "target"), start=1)
     ]
-    return Folder(name=uav.uav_id, features=[route, *stops])
+    return Folder(name=xml_text(uav.uav_id), features=[route, *stops])

@@ -54,7 +54,9 @@ def _done_mission(request: Request, session, mission_id: str, credentials, token
 
 
 def _file(text: str, fmt: str, filename: str) -> Response:
-    disposition = f"attachment; filename=\"{safe_name(filename)}\"; filename*=UTF-8''{quote(filename, safe='')}"
+    disposition = (
+        f"attachment; filename=\"{safe_name(filename)}\"; filename*=UTF-8''{quote(filename, safe='', errors='replace')}"
+    )
     return Response(
         text,
         media_type=FORMATS[fmt].media_type,
