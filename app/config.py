@@ -166,6 +166,15 @@ class Settings(BaseSettings):
     )
 
     @model_validator(mode="after")
+    def _flight_defaults_fit(self) -> Settings:
+        if self.flight_cruise_alt_m > self.flight_ceiling_m:
+            raise ValueError(
+                f"FLIGHT_CRUISE_ALT_M ({self.flight_cruise_alt_m:g}) must not exceed FLIGHT_CEILING_M "
+                f"({self.flight_ceiling_m:g})."
+            )
+        return self
+
+    @model_validator(mode="after")
     def _pool_fits_threads(self) -> Settings:
         connections = self.db_pool_size + self.db_max_overflow
         if self.request_threads + _RESERVED_CONNECTIONS > connections:

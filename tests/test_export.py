@@ -353,3 +353,16 @@ def test_ids_with_characters_xml_forbids_still_give_parseable_kml_and_gpx():
     gpx = gpxpy.parse(mission_export(request, result, "gpx", DEFAULTS, "M"))
     assert [r.name for r in gpx.routes] == ["U\ufffd"]
     assert "T\ufffd<&>" in [p.name for p in gpx.routes[0].points]
+
+
+def test_settings_refuse_a_default_cruise_altitude_over_the_ceiling():
+    """FLIGHT_CRUISE_ALT_M over FLIGHT_CEILING_M is refused at start-up (every mission would be a 422);
+    FlightDefaults.of reads the FLIGHT_* settings."""
+    from pydantic import ValidationError
+
+    from app.config import Settings
+
+    with pytest.raises(ValidationError, match="must not exceed FLIGHT_CEILING_M"):
+        Settings(flight_cruise_alt_m=130.0)
+    raised = Settings(flight_cruise_alt_m=130.0, flight_ceiling_m=150.0, flight_payload_action="winch")
+    assert FlightDefaults.of(raised) == FlightDefaults(150.0, 130.0, 20.0, 10.0, "winch")
