@@ -44,6 +44,9 @@ __all__ = ["AutoPlanner", "payload_binds"]
 
 #: A PyVRP search is not started with less than this many seconds left.
 _MIN_SEARCH_S = 0.05
+#: Share of the time limit held back from the last search for the choice and the margins of two
+#: PyVRP runs (measured on a loaded machine: one run ended 0.04 s past a 5 s limit without it).
+_MARGIN_SHARE = 0.02
 
 
 def payload_binds(instance: Instance) -> bool:
@@ -139,8 +142,9 @@ class AutoPlanner:
             plans.append(search.solve(instance, self.cold_share * deadline.left(), seed))
         # 3. Continuation from the better plan so far, for what is left.
         base = max(reversed(plans), key=objective)  # ties: the search's plan
-        if deadline.left() > _MIN_SEARCH_S:
-            plans.append(search.solve(instance, deadline.left(), seed + 1, initial=base))
+        left = deadline.left() - _MARGIN_SHARE * time_limit
+        if left > _MIN_SEARCH_S:
+            plans.append(search.solve(instance, left, seed + 1, initial=base))
         # 4. Choice by the exact J (ties: the latest plan).
         best = max(reversed(plans), key=objective)
         return Plan(best.routes, self.name, deadline.elapsed())
