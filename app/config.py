@@ -46,7 +46,13 @@ class Settings(BaseSettings):
     max_inflight: int = Field(
         default=1000, gt=0, description="Requests handled at once beyond which the service answers 503."
     )
-    retry_after_s: int = Field(default=2, gt=0, description="Retry-After (seconds) of every 503.")
+    client_max_inflight: int = Field(
+        default=250,
+        gt=0,
+        description="Requests of one client (one Authorization header) handled at once beyond which it is "
+        "answered 429 with Retry-After; requests without the header count only toward MAX_INFLIGHT.",
+    )
+    retry_after_s: int = Field(default=2, gt=0, description="Retry-After (seconds) of every 503 and 429.")
     db_pool_size: int = Field(default=20, gt=0, description="Database connections kept open per process.")
     db_max_overflow: int = Field(default=10, ge=0, description="Extra connections opened under load per process.")
     db_pool_timeout_s: float = Field(
@@ -78,7 +84,50 @@ class Settings(BaseSettings):
     embedded_worker: bool = Field(default=True, description="Run a planning worker inside the web process.")
     lease_s: float = Field(default=30.0, gt=0, description="A claimed job's lease; heartbeats renew it.")
     poll_s: float = Field(default=0.2, gt=0, description="Idle workers look for jobs this often.")
-    max_attempts: int = Field(default=3, gt=0, description="Claims of one job before its mission fails.")
+    max_attempts: int = Field(
+        default=3,
+        gt=0,
+        description="Times one job may lose its lease (its worker crashed, was killed or hung) before it ends "
+        "failed with error_code gave_up; it is never claimed again.",
+    )
+    overrun_factor: float = Field(
+        default=3.0,
+        ge=1,
+        description="A planning job still running OVERRUN_FACTOR x time_budget_s + OVERRUN_SLACK_S after its "
+        "start is failed (error_code overran_budget) and its worker moves on.",
+    )
+    overrun_slack_s: float = Field(default=30.0, ge=0, description="See OVERRUN_FACTOR (seconds).")
+    airspace_share: float = Field(
+        default=0.5,
+        gt=0,
+        le=0.9,
+        description="Share of a mission's time_budget_s its no-fly zones may take to prepare (the obstacle "
+        "metric); past it the mission fails with error_code airspace_too_complex.",
+    )
+    airspace_max_mb: float = Field(
+        default=1536.0,
+        gt=0,
+        description="Most memory (MiB) the no-fly-zone distance arrays of one mission may take; a mission that "
+        "needs more fails at once with error_code airspace_too_complex.",
+    )
+    airspace_max_corners: int = Field(
+        default=1500,
+        ge=8,
+        description="Most convex corners of the obstacles routes fly around; more complex zones are simplified "
+        "outward (more clearance, never less) until they fit (docs/airspace.md).",
+    )
+    client_max_queued: int = Field(
+        default=50,
+        gt=0,
+        description="Queued missions of one client (API key) beyond which its POST /plan is a 429 with "
+        "Retry-After; a service running open has no per-client limits.",
+    )
+    client_max_running_work: float = Field(
+        default=240_000.0,
+        gt=0,
+        description="Targets x time_budget_s (target-seconds) of one client's missions running at once: a "
+        "worker starts no further job of a client at this limit (one always may run).",
+    )
     seed: int = Field(default=0, description="Planner seed.")
     max_train_steps: int = Field(
         default=20_000,

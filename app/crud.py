@@ -19,19 +19,21 @@ from typing import Literal, cast
 
 from sqlalchemy import CursorResult, Result, and_, delete, func, or_, select, update
 from sqlalchemy.exc import IntegrityError, OperationalError
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, aliased
 
 from models.hashing import file_sha256  # re-exported: the one file digest
 
-from .schemas import MissionCreate, MissionResult
-from .tables import ApiKey, Job, Mission, ModelVersion, PlanResult, TrainingRun, WorkerBeat, new_id
+from .schemas import MissionCreate, MissionResult, rfc3339
+from .tables import ApiKey, Job, Mission, ModelVersion, PlanResult, TrainingRun, WebhookDelivery, WorkerBeat, new_id
 
 __all__ = [
     "ANYONE",
     "SHIPPED_FILES",
     "Claim",
     "ClientKeyExists",
+    "ClientOverLimit",
     "ClientRevoked",
+    "DeliveryClaim",
     "HoldoutScores",
     "IdempotencyConflict",
     "Outcome",
@@ -45,6 +47,7 @@ __all__ = [
     "beat",
     "better_version",
     "cancel_training_run",
+    "claim_delivery",
     "claim_job",
     "client_of_key",
     "create_training_run",
@@ -65,12 +68,14 @@ __all__ = [
     "list_model_versions",
     "live_workers",
     "mission_request",
+    "overdue_work",
     "queued_plans",
+    "record_delivery",
     "register_shipped_weights",
     "renew_lease",
+    "retire_lost_jobs",
     "revoke_api_key",
     "select_training_missions",
-    "set_callback",
     "set_progress",
     "start_planning",
     "stored_plans",
@@ -88,6 +93,10 @@ class IdempotencyConflict(Exception):
 
 class Overloaded(Exception):
     """The planning queue is full: the mission was not stored."""
+
+
+class ClientOverLimit(Exception):
+    """The client has CLIENT_MAX_QUEUED missions queued already: the mission was not stored."""
 
 
 def _rowcount(result: Result) -> int:
@@ -114,14 +123,18 @@ def submit_mission(
     owner: str | None = None,
     max_queue_depth: int | None = None,
     parent_id: str | None = None,
+    client_max_queued: int | None = None,
 ) -> tuple[Mission, bool]:
-    """Store a mission of client ``owner`` and its planning job; with a known ``key`` (of the same
-    client), the earlier mission instead.
+    """Store a mission of client ``owner`` and its planning job (and, with a ``callback_url``, its
+    webhook delivery, due once it finishes); with a known ``key`` (of the same client), the earlier
+    mission instead.
 
     Returns ``(mission, created)``. Raises :class:`IdempotencyConflict` when ``key`` names a
-    mission with a different request, and :class:`Overloaded` (storing nothing) when
-    ``max_queue_depth`` planning jobs or more are queued already. ``parent_id``: the mission a
-    replan starts from.
+    mission with a different request, :class:`ClientOverLimit` (storing nothing) when client
+    ``owner`` (not None) has ``client_max_queued`` planning jobs queued already, and
+    :class:`Overloaded` (storing nothing) when ``max_queue_depth`` planning jobs or more are
+    queued in all. ``parent_id``: the mission a replan starts from. The job records its owner and
+    its work, targets x ``time_budget_s`` (target-seconds), for the fair claim order.
     """
     digest = _hash(request)
     key = _scoped_key(key, owner)
@@ -129,6 +142,9 @@ def submit_mission(
         existing = session.scalar(select(Mission).where(Mission.idempotency_key == key))
         if existing is not None:
             return _replay(existing, digest)
+    if owner is not None and client_max_queued is not None and queued_plans(session, owner) >= client_max_queued:
+        session.rollback()
+        raise ClientOverLimit
     if max_queue_depth is not None and queued_plans(session) >= max_queue_depth:
         session.rollback()
         raise Overloaded
@@ -143,7 +159,10 @@ def submit_mission(
     session.add(mission)
     try:
         session.flush()
-        session.add(Job(kind="plan", mission_id=mission.id))
+        work = len(request.targets) * request.time_budget_s
+        session.add(Job(kind="plan", mission_id=mission.id, owner=owner or "", work=work))
+        if request.callback_url:
+            session.add(WebhookDelivery(mission_id=mission.id, url=request.callback_url, state="pending"))
         session.commit()
     except IntegrityError:  # a concurrent request with the same key won the race
         session.rollback()
@@ -157,9 +176,12 @@ def _replay(mission: Mission, digest: str) -> tuple[Mission, bool]:
     return mission, False
 
 
-def queued_plans(session: Session) -> int:
-    """How many planning jobs wait for a worker."""
-    return session.scalar(select(func.count()).select_from(Job).where(Job.status == "queued", Job.kind == "plan")) or 0
+def queued_plans(session: Session, owner: str | None = None) -> int:
+    """How many planning jobs wait for a worker (of client ``owner`` only, if given)."""
+    query = select(func.count()).select_from(Job).where(Job.status == "queued", Job.kind == "plan")
+    if owner is not None:
+        query = query.where(Job.owner == owner)
+    return session.scalar(query) or 0
 
 
 #: ``owner`` of the reads below when the service runs open: every mission is visible.
@@ -195,12 +217,6 @@ def set_progress(session: Session, mission_id: str, progress: dict) -> None:
     session.execute(
         update(Mission).where(Mission.id == mission_id, Mission.status == "running").values(progress=progress)
     )
-    session.commit()
-
-
-def set_callback(session: Session, mission_id: str, state: dict) -> None:
-    """Record the state of mission ``mission_id``'s webhook delivery."""
-    session.execute(update(Mission).where(Mission.id == mission_id).values(callback=state))
     session.commit()
 
 
@@ -342,7 +358,7 @@ def create_training_run(session: Session, model: str, config: dict) -> TrainingR
     run = TrainingRun(model=model, config=config, progress={})
     session.add(run)
     session.flush()
-    session.add(Job(kind="train", training_run_id=run.id))
+    session.add(Job(kind="train", training_run_id=run.id, owner=TRAINING_OWNER))
     session.commit()
     return run
 
@@ -481,34 +497,71 @@ class Claim:
     attempts: int
 
 
-def _claimable(now: float):
-    return or_(Job.status == "queued", and_(Job.status == "running", Job.lease_until < now))
+#: ``jobs.owner`` of training jobs: a turn of their own in the fair claim order.
+TRAINING_OWNER = "(training)"
 
 
-def claim_job(session: Session, worker: str, lease_s: float) -> Claim | None:
-    """Claim the oldest job that is queued or whose lease ran out for ``worker``, with a lease of
-    ``lease_s`` seconds and a fresh token; None when there is none or another worker won the race.
+def _claimable(now: float, max_lost: int | None = None):
+    """Queued, or running with a lease that ran out, lost fewer than ``max_lost`` times (each claim
+    of a job that is running again lost its lease: ``attempts`` claims, all lost)."""
+    lost = and_(Job.status == "running", Job.lease_until < now)
+    if max_lost is not None:
+        lost = and_(lost, Job.attempts < max_lost)
+    return or_(Job.status == "queued", lost)
 
-    One transaction: ``SELECT ... FOR UPDATE SKIP LOCKED`` (PostgreSQL: concurrent workers skip each
-    other's rows), then an ``UPDATE ... WHERE`` on the same state, the atomic claim on SQLite.
+
+def claim_job(
+    session: Session,
+    worker: str,
+    lease_s: float,
+    *,
+    max_lost: int | None = None,
+    max_running_work: float | None = None,
+    now: float | None = None,
+) -> Claim | None:
+    """Claim the next job for ``worker``, with a lease of ``lease_s`` seconds and a fresh token;
+    None when there is none or another worker won the race.
+
+    The next job, fair over owners (clients; training runs are one more): among the claimable jobs
+    (queued, or whose lease ran out fewer than ``max_lost`` times), that of the owner whose latest
+    claim is the oldest (never claimed: first), the owner's oldest job first: a round robin over
+    owners, so one client's backlog never waits another's out. An owner whose running jobs hold
+    ``max_running_work`` target-seconds or more (targets x budget) gets no further job until they
+    end (one job always may run); concurrent workers may start one job each beyond that cap.
+
+    One transaction: ``SELECT ... FOR UPDATE OF jobs SKIP LOCKED`` (PostgreSQL: concurrent workers
+    skip each other's rows), then an ``UPDATE ... WHERE`` on the same state, the atomic claim on
+    SQLite. ``now`` (epoch seconds) is for tests.
     """
-    now = time.time()
+    now = time.time() if now is None else now
+    other = aliased(Job)
+    served = select(func.max(other.claimed_at)).where(other.owner == Job.owner).scalar_subquery()
+    query = select(Job.id, Job.kind, Job.attempts).where(_claimable(now, max_lost))
+    if max_running_work is not None:
+        running = (
+            select(func.coalesce(func.sum(other.work), 0.0))
+            .where(other.owner == Job.owner, other.status == "running", other.lease_until >= now)
+            .scalar_subquery()
+        )
+        query = query.where(or_(running == 0, running + Job.work <= max_running_work))
+    query = query.order_by(func.coalesce(served, 0.0), Job.created_at, Job.id)
     try:
-        query = select(Job.id, Job.kind, Job.attempts).where(_claimable(now)).order_by(Job.created_at, Job.id)
-        row = session.execute(query.limit(1).with_for_update(skip_locked=True)).first()
+        row = session.execute(query.limit(1).with_for_update(skip_locked=True, of=Job)).first()
         if row is None:
             session.rollback()
             return None
         token = new_id()
         result = session.execute(
             update(Job)
-            .where(Job.id == row.id, _claimable(now))
+            .where(Job.id == row.id, _claimable(now, max_lost))
             .values(
                 status="running",
                 worker=worker,
                 claim_token=token,
                 lease_until=now + lease_s,
                 heartbeat_at=now,
+                claimed_at=now,
+                deadline_at=None,
                 attempts=Job.attempts + 1,
             )
         )
@@ -520,6 +573,70 @@ def claim_job(session: Session, worker: str, lease_s: float) -> Claim | None:
         session.rollback()
         return None
     return Claim(row.id, token, row.kind, row.attempts + 1)
+
+
+def retire_lost_jobs(session: Session, max_lost: int, now: float | None = None) -> list[str]:
+    """End failed every job whose lease ran out for the ``max_lost``-th time (its worker crashed, was
+    killed or hung that often): its mission with ``error_code`` ``gave_up`` (its webhook due now), or
+    its training run; they are never claimed again (:func:`claim_job` skips them). Returns the ids
+    of the missions ended. ``now`` (epoch seconds) is for tests."""
+    now = time.time() if now is None else now
+    lost = and_(Job.status == "running", Job.lease_until < now, Job.attempts >= max_lost)
+    try:
+        rows = session.execute(
+            select(Job.id, Job.claim_token, Job.attempts, Job.mission_id, Job.training_run_id)
+            .where(lost)
+            .limit(20)
+            .with_for_update(skip_locked=True)
+        ).all()
+        ended: list[str] = []
+        for row in rows:
+            result = session.execute(
+                update(Job).where(Job.id == row.id, Job.claim_token == row.claim_token, lost)
+                .values(status="failed", lease_until=None)
+            )  # fmt: skip
+            if _rowcount(result) != 1:
+                continue
+            error = f"gave up: its worker stopped (crashed, was killed or hung) in each of {row.attempts} attempts"
+            if row.mission_id is not None:
+                _end_mission_failed(session, row.mission_id, "gave_up", error, now)
+                ended.append(row.mission_id)
+            if row.training_run_id is not None:
+                session.execute(
+                    update(TrainingRun)
+                    .where(TrainingRun.id == row.training_run_id)
+                    .values(status="failed", error=error, finished_at=now)
+                )
+        session.commit()
+    except OperationalError:  # SQLite: another writer got there first; the next call retires them
+        session.rollback()
+        return []
+    return ended
+
+
+def _end_mission_failed(session: Session, mission_id: str, code: str, error: str, now: float) -> None:
+    """Mission ``mission_id`` failed (``error_code`` ``code``), its webhook due now (in the open transaction)."""
+    session.execute(
+        update(Mission)
+        .where(Mission.id == mission_id)
+        .values(status="failed", error=error, error_code=code, finished_at=now)
+    )
+    _webhook_due(session, mission_id, now)
+
+
+def overdue_work(session: Session, stale_s: float, now: float | None = None) -> tuple[int, int]:
+    """``(overdue_jobs, overrunning)``: running jobs whose lease is alive past their ``deadline_at``,
+    and the abandoned planner threads that workers with a heartbeat younger than ``stale_s`` report."""
+    now = time.time() if now is None else now
+    overdue = session.scalar(
+        select(func.count())
+        .select_from(Job)
+        .where(Job.status == "running", Job.lease_until >= now, Job.deadline_at < now)
+    )
+    overrunning = session.scalar(
+        select(func.coalesce(func.sum(WorkerBeat.overrunning), 0)).where(WorkerBeat.heartbeat_at >= now - stale_s)
+    )
+    return int(overdue or 0), int(overrunning or 0)
 
 
 def renew_lease(session: Session, claim: Claim, lease_s: float) -> bool:
@@ -554,8 +671,12 @@ class PlanningJob:
     allocator: ModelVersion | None
 
 
-def start_planning(session: Session, job_id: int) -> PlanningJob:
-    """Mark the mission of planning job ``job_id`` running and read, once, what it plans with."""
+def start_planning(
+    session: Session, job_id: int, overrun_factor: float | None = None, overrun_slack_s: float = 0.0
+) -> PlanningJob:
+    """Mark the mission of planning job ``job_id`` running and read, once, what it plans with; with
+    ``overrun_factor``, the job overruns (``deadline_at``) ``overrun_factor`` x its time budget +
+    ``overrun_slack_s`` seconds from now."""
     job = session.get(Job, job_id)
     if job is None or job.mission_id is None:
         raise ValueError(f"job {job_id} is not a planning job.")
@@ -567,6 +688,8 @@ def start_planning(session: Session, job_id: int) -> PlanningJob:
         active_model(session, "allocator"),
     )  # fmt: skip
     mission.status = "running"
+    if overrun_factor is not None:
+        job.deadline_at = time.time() + overrun_factor * started.request.time_budget_s + overrun_slack_s
     session.commit()
     return started
 
@@ -588,11 +711,13 @@ def finish_mission(session: Session, claim: Claim, mission_id: str, result: Miss
         session.rollback()
         return False
     session.add(PlanResult(mission_id=mission_id, summary=result.model_dump(mode="json"), routes=result.routes))
+    finished = time.time()
     session.execute(
         update(Mission)
         .where(Mission.id == mission_id)
-        .values(status="done", finished_at=time.time(), model_version_id=result.model_version_id)
+        .values(status="done", finished_at=finished, model_version_id=result.model_version_id)
     )
+    _webhook_due(session, mission_id, finished)
     session.commit()
     return True
 
@@ -610,11 +735,7 @@ def fail_job(session: Session, claim: Claim, code: str, error: str) -> str | Non
         return None
     mission_id, run_id = job.mission_id, job.training_run_id
     if mission_id is not None:
-        session.execute(
-            update(Mission)
-            .where(Mission.id == mission_id)
-            .values(status="failed", error=error, error_code=code, finished_at=time.time())
-        )
+        _end_mission_failed(session, mission_id, code, error, time.time())
     if run_id is not None:
         session.execute(
             update(TrainingRun)
@@ -629,6 +750,134 @@ def get_training_run(session: Session, run_id: int) -> TrainingRun | None:
     """Training run ``run_id`` as committed now, or None."""
     session.rollback()  # a fresh snapshot: see what workers committed since
     return session.get(TrainingRun, run_id)
+
+
+# -- webhook deliveries (the workers) -----------------------------------------------------
+@dataclass(frozen=True)
+class DeliveryClaim:
+    """One webhook try claimed by a worker: the delivery, its mission and URL, the claim's fencing
+    token and the try's number (1 for the first)."""
+
+    delivery_id: int
+    mission_id: str
+    url: str
+    token: str
+    attempt: int
+
+
+def _webhook_due(session: Session, mission_id: str, now: float) -> None:
+    """Mission ``mission_id``'s webhook (if any) due at ``now``: it has finished (in the open transaction)."""
+    session.execute(
+        update(WebhookDelivery)
+        .where(
+            WebhookDelivery.mission_id == mission_id,
+            WebhookDelivery.state == "pending",
+            WebhookDelivery.next_at.is_(None),
+        )
+        .values(next_at=now)
+    )
+
+
+def _due(now: float):
+    """Pending, its next try due, and no try under way (or the one under way lost its lease)."""
+    return and_(
+        WebhookDelivery.state == "pending",
+        WebhookDelivery.next_at <= now,
+        or_(WebhookDelivery.lease_until.is_(None), WebhookDelivery.lease_until < now),
+    )
+
+
+def claim_delivery(session: Session, lease_s: float, now: float | None = None) -> DeliveryClaim | None:
+    """Claim the webhook try due longest for ``lease_s`` seconds, counting it (``attempts`` + 1), or None.
+
+    As :func:`claim_job`: ``SELECT ... FOR UPDATE SKIP LOCKED`` then an ``UPDATE ... WHERE`` on the
+    same state; a try whose worker died is due again once its lease has run out, so a receiver may
+    get a delivery more than once (at least once). ``now`` (epoch seconds) is for tests.
+    """
+    now = time.time() if now is None else now
+    try:
+        row = session.execute(
+            select(WebhookDelivery.id, WebhookDelivery.mission_id, WebhookDelivery.url, WebhookDelivery.attempts)
+            .where(_due(now))
+            .order_by(WebhookDelivery.next_at, WebhookDelivery.id)
+            .limit(1)
+            .with_for_update(skip_locked=True)
+        ).first()
+        if row is None:
+            session.rollback()
+            return None
+        token = new_id()
+        result = session.execute(
+            update(WebhookDelivery)
+            .where(WebhookDelivery.id == row.id, _due(now))
+            .values(claim_token=token, lease_until=now + lease_s, attempts=WebhookDelivery.attempts + 1)
+        )
+        if _rowcount(result) != 1:
+            session.rollback()
+            return None
+        _mirror_delivery(session, row.id)
+        session.commit()
+    except OperationalError:  # SQLite: another writer got there first; try again later
+        session.rollback()
+        return None
+    return DeliveryClaim(row.id, row.mission_id, row.url, token, row.attempts + 1)
+
+
+def record_delivery(
+    session: Session,
+    claim: DeliveryClaim,
+    *,
+    status: int | None,
+    error: str | None,
+    retry_at: float | None,
+    tried: bool = True,
+    now: float | None = None,
+) -> bool:
+    """Record the outcome of ``claim``'s try: delivered (a 2xx ``status``), else pending again until
+    ``retry_at`` (epoch seconds), or failed for good when ``retry_at`` is None. ``tried`` False: no
+    request was sent (the try is not counted). False when the try is no longer ``claim``'s."""
+    now = time.time() if now is None else now
+    delivered = status is not None and 200 <= status < 300
+    values: dict = {"claim_token": None, "lease_until": None, "last_status": status, "last_error": error}
+    if delivered:
+        values.update(state="delivered", delivered_at=now, next_at=None, last_error=None)
+    elif retry_at is None:
+        values.update(state="failed", next_at=None)
+    else:
+        values.update(state="pending", next_at=retry_at)
+    if not tried:
+        values["attempts"] = WebhookDelivery.attempts - 1
+    result = session.execute(
+        update(WebhookDelivery)
+        .where(WebhookDelivery.id == claim.delivery_id, WebhookDelivery.claim_token == claim.token)
+        .values(**values)
+    )
+    if _rowcount(result) != 1:
+        session.rollback()
+        return False
+    _mirror_delivery(session, claim.delivery_id)
+    session.commit()
+    return True
+
+
+def _mirror_delivery(session: Session, delivery_id: int) -> None:
+    """Copy the delivery's state to its mission's ``callback`` (what the API shows; in the open transaction)."""
+    from datetime import UTC, datetime
+
+    def stamp(epoch: float | None) -> str | None:
+        return rfc3339(datetime.fromtimestamp(epoch, UTC)) if epoch is not None else None
+
+    row = session.execute(select(WebhookDelivery).where(WebhookDelivery.id == delivery_id)).scalar_one()
+    session.refresh(row)
+    state = {
+        "state": row.state,
+        "attempts": row.attempts,
+        "last_status": row.last_status,
+        "delivered_at": stamp(row.delivered_at),
+        "last_error": row.last_error,
+        "next_try_at": stamp(row.next_at) if row.state == "pending" else None,
+    }
+    session.execute(update(Mission).where(Mission.id == row.mission_id).values(callback=state))
 
 
 # -- client keys -----------------------------------------------------------------------
@@ -693,12 +942,14 @@ def client_of_key(session: Session, key: str) -> str | None:
 
 
 # -- worker heartbeats -------------------------------------------------------------------
-def beat(session: Session, worker: str) -> None:
-    """Record that ``worker`` is alive now."""
+def beat(session: Session, worker: str, overrunning: int = 0) -> None:
+    """Record that ``worker`` is alive now, with ``overrunning`` abandoned planner threads still running."""
     now_ = time.time()
-    result = session.execute(update(WorkerBeat).where(WorkerBeat.name == worker).values(heartbeat_at=now_))
+    result = session.execute(
+        update(WorkerBeat).where(WorkerBeat.name == worker).values(heartbeat_at=now_, overrunning=overrunning)
+    )
     if _rowcount(result) == 0:
-        session.add(WorkerBeat(name=worker, started_at=now_, heartbeat_at=now_))
+        session.add(WorkerBeat(name=worker, started_at=now_, heartbeat_at=now_, overrunning=overrunning))
     session.commit()
 
 

@@ -113,6 +113,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         RequestLimits,
         max_body_bytes=cfg.max_body_bytes,
         max_inflight=cfg.max_inflight,
+        max_inflight_per_client=cfg.client_max_inflight,
         retry_after_s=cfg.retry_after_s,
     )
     return app

@@ -480,8 +480,9 @@ class MissionResult(MissionSummary):
 
 
 #: Why a mission failed: ``planner_error`` (the planner or the checks raised), ``gave_up`` (its job
-#: was claimed MAX_ATTEMPTS times without finishing).
-ErrorCode = Literal["planner_error", "gave_up"]
+#: lost its lease MAX_ATTEMPTS times: its worker crashed, was killed or hung each time),
+#: ``overran_budget`` (still planning OVERRUN_FACTOR x time_budget_s + OVERRUN_SLACK_S after its start).
+ErrorCode = Literal["planner_error", "gave_up", "overran_budget", "airspace_too_complex"]
 
 
 class MissionProgress(BaseModel):
@@ -683,6 +684,16 @@ class Readiness(BaseModel):
     database: Literal["ok", "unavailable"]
     workers: int = Field(description="Workers with a heartbeat younger than WORKER_STALE_S.")
     auth: Literal["keys", "open"] = Field(description="open: no client key is configured, every client sees all.")
+    overdue_jobs: int = Field(
+        default=0,
+        description="Jobs a live worker holds past OVERRUN_FACTOR x their budget + OVERRUN_SLACK_S (503 once "
+        "every live worker holds one).",
+    )
+    overrunning: int = Field(
+        default=0,
+        description="Planner threads that overran their budget, whose jobs were failed, still running (their "
+        "workers moved on; a planner stuck in native code cannot be stopped from its thread).",
+    )
 
 
 class ApiKeyCreate(BaseModel):

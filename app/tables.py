@@ -13,7 +13,18 @@ from typing import Any
 from sqlalchemy import JSON, Boolean, Float, ForeignKey, Index, Integer, String, Text, text
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-__all__ = ["ApiKey", "Base", "Job", "Mission", "ModelVersion", "PlanResult", "TrainingRun", "WorkerBeat", "new_id"]
+__all__ = [
+    "ApiKey",
+    "Base",
+    "Job",
+    "Mission",
+    "ModelVersion",
+    "PlanResult",
+    "TrainingRun",
+    "WebhookDelivery",
+    "WorkerBeat",
+    "new_id",
+]
 
 
 def new_id() -> str:
@@ -66,6 +77,7 @@ class Job(Base):
     """
 
     __tablename__ = "jobs"
+    __table_args__ = (Index("ix_jobs_owner_claimed_at", "owner", "claimed_at"),)
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     kind: Mapped[str] = mapped_column(String(16))  # "plan" | "train"
@@ -78,6 +90,10 @@ class Job(Base):
     lease_until: Mapped[float | None] = mapped_column(Float)
     heartbeat_at: Mapped[float | None] = mapped_column(Float)
     created_at: Mapped[float] = mapped_column(Float, default=time.time, index=True)
+    owner: Mapped[str] = mapped_column(String(64), default="")  # the mission's client ("" without one)
+    work: Mapped[float] = mapped_column(Float, default=0.0)  # targets x time budget, target-seconds
+    claimed_at: Mapped[float | None] = mapped_column(Float)  # the latest claim (the fair order's turn)
+    deadline_at: Mapped[float | None] = mapped_column(Float)  # a running plan overruns its budget after it
 
 
 class ModelVersion(Base):
@@ -155,3 +171,30 @@ class WorkerBeat(Base):
     name: Mapped[str] = mapped_column(String(255), primary_key=True)
     started_at: Mapped[float] = mapped_column(Float, default=time.time)
     heartbeat_at: Mapped[float] = mapped_column(Float, index=True)
+    overrunning: Mapped[int] = mapped_column(Integer, default=0)  # abandoned planner threads still running
+
+
+class WebhookDelivery(Base):
+    """The webhook of one mission with a ``callback_url``: ``pending`` until delivered or failed.
+
+    ``next_at`` (epoch seconds) is when a worker may make the next try (None: the mission has not
+    finished yet); a worker claims a due try with a fresh ``claim_token`` and a lease, so one try
+    runs at a time and a try cut off by a dead worker is made again after the lease (at least once).
+    ``attempts`` counts the tries begun.
+    """
+
+    __tablename__ = "webhook_deliveries"
+    __table_args__ = (Index("ix_webhook_deliveries_state_next_at", "state", "next_at"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    mission_id: Mapped[str] = mapped_column(ForeignKey("missions.id", ondelete="CASCADE"), unique=True)
+    url: Mapped[str] = mapped_column(Text)
+    state: Mapped[str] = mapped_column(String(16), default="pending")  # pending | delivered | failed
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    next_at: Mapped[float | None] = mapped_column(Float)
+    last_status: Mapped[int | None] = mapped_column(Integer)
+    last_error: Mapped[str | None] = mapped_column(Text)
+    delivered_at: Mapped[float | None] = mapped_column(Float)
+    claim_token: Mapped[str | None] = mapped_column(String(32))
+    lease_until: Mapped[float | None] = mapped_column(Float)
+    created_at: Mapped[float] = mapped_column(Float, default=time.time)

@@ -7,9 +7,12 @@ A mission may name a ``callback_url``; when it finishes, the worker POSTs the mi
 * :func:`signature`: ``sha256=<hex>`` of HMAC-SHA256(secret, ``"<timestamp>." + body``), sent as
   :data:`SIGNATURE_HEADER` beside :data:`TIMESTAMP_HEADER` (Unix seconds), so a receiver can reject
   replays; :func:`verify` is the receiver's check (constant time);
-* :func:`deliver`: up to ``attempts`` POSTs, waiting ``backoff_s * factor**(n - 1)`` seconds after
-  the n-th failure (a connection error, 408, 429 or 5xx); any other 4xx ends the delivery at once.
-  It returns a :class:`Delivery` record to store on the mission.
+* :func:`post_once`: one signed POST, its status (None: no answer) and the failure in words;
+  :func:`retry_delay`: whether a failed try is worth another (a connection error, 408, 429 or 5xx;
+  any other 4xx is final) and after how long, ``backoff_s * factor**(n - 1)`` seconds after the
+  n-th failure. The workers drive durable deliveries with these (:mod:`app.callbacks`);
+* :func:`deliver`: the same rule in one call, up to ``attempts`` POSTs with the waits in between,
+  returning a :class:`Delivery` record.
 """
 
 from __future__ import annotations
@@ -30,6 +33,9 @@ __all__ = [
     "TIMESTAMP_HEADER",
     "Delivery",
     "deliver",
+    "encode",
+    "post_once",
+    "retry_delay",
     "signature",
     "validate_callback_url",
     "verify",
@@ -112,6 +118,38 @@ class Delivery:
         return record
 
 
+def post_once(url: str, body: bytes, *, secret: str, http: httpx.Client, clock: Callable[[], float] = time.time):
+    """One POST of the JSON ``body``, signed at ``clock()``: ``(status, error)``, status None when no
+    answer came (error says why), error None on a 2xx. Redirects are not followed."""
+    stamp = int(clock())
+    headers = {
+        "content-type": "application/json",
+        TIMESTAMP_HEADER: str(stamp),
+        SIGNATURE_HEADER: signature(body, secret, stamp),
+    }
+    try:
+        status = http.post(url, content=body, headers=headers).status_code
+    except httpx.HTTPError as exc:
+        return None, f"{type(exc).__name__}: {exc}"[:500]
+    return status, None if 200 <= status < 300 else f"HTTP {status}"
+
+
+def retry_delay(status: int | None, attempt: int, attempts: int, backoff_s: float, factor: float) -> float | None:
+    """Seconds to wait before the next try after failed try number ``attempt`` (1-based) of
+    ``attempts``, answered ``status`` (None: no answer); None when there is to be no other try
+    (the tries are used up, or a 4xx other than 408 / 429 says retrying cannot help)."""
+    if status is not None and status < 500 and status not in _RETRY_STATUSES:
+        return None
+    if attempt >= attempts:
+        return None
+    return backoff_s * factor ** (attempt - 1)
+
+
+def encode(payload: dict) -> bytes:
+    """The webhook body: compact JSON with sorted keys (what the signature covers)."""
+    return json.dumps(payload, separators=(",", ":"), sort_keys=True).encode()
+
+
 def deliver(
     url: str,
     payload: dict,
@@ -125,7 +163,7 @@ def deliver(
     sleep: Callable[[float], None] = time.sleep,
     clock: Callable[[], float] = time.time,
 ) -> Delivery:
-    """POST ``payload`` as signed JSON to ``url``, retrying with exponential backoff.
+    """POST ``payload`` as signed JSON to ``url``, retrying with exponential backoff, in this thread.
 
     ``url`` should have passed :func:`validate_callback_url`. Each attempt is signed afresh
     (its own timestamp). Redirects are not followed. ``sleep`` and ``clock`` are for tests.
@@ -134,32 +172,21 @@ def deliver(
         raise ValueError("attempts must be at least 1.")
     if not (backoff_s >= 0 and factor >= 1 and timeout_s > 0):
         raise ValueError("backoff_s must be >= 0, factor >= 1 and timeout_s > 0.")
-    body = json.dumps(payload, separators=(",", ":"), sort_keys=True).encode()
+    body = encode(payload)
     own = client is None
     http = client or httpx.Client(timeout=timeout_s, follow_redirects=False)
     status, error = None, None
     try:
         for n in range(1, attempts + 1):
-            stamp = int(clock())
-            headers = {
-                "content-type": "application/json",
-                TIMESTAMP_HEADER: str(stamp),
-                SIGNATURE_HEADER: signature(body, secret, stamp),
-            }
             # 1. One try: a 2xx delivers; a connection error, 408, 429 or 5xx may recover.
-            try:
-                status, error = http.post(url, content=body, headers=headers).status_code, None
-            except httpx.HTTPError as exc:
-                status, error = None, f"{type(exc).__name__}: {exc}"
-            if status is not None and 200 <= status < 300:
+            status, error = post_once(url, body, secret=secret, http=http, clock=clock)
+            if error is None:
                 return Delivery(n, status, datetime.fromtimestamp(clock(), UTC))
-            if status is not None:
-                error = f"HTTP {status}"
-                if status < 500 and status not in _RETRY_STATUSES:
-                    return Delivery(n, status, None, error)
-            # 2. Back off before the next try: backoff_s, backoff_s * factor, ...
-            if n < attempts:
-                sleep(backoff_s * factor ** (n - 1))
+            # 2. Back off before the next try (backoff_s, backoff_s * factor, ...), or give up.
+            wait = retry_delay(status, n, attempts, backoff_s, factor)
+            if wait is None:
+                return Delivery(n, status, None, error)
+            sleep(wait)
     finally:
         if own:
             http.close()

@@ -1,12 +1,22 @@
 """Planning (and training) workers: claim a job, hold it with a lease and heartbeat, finish it.
 
 Every read and write goes through :mod:`app.crud`. Claiming (:func:`app.crud.claim_job`) is one
-transaction: pick the oldest job that is queued or whose lease ran out
-(``SELECT ... FOR UPDATE SKIP LOCKED`` on PostgreSQL, so concurrent workers skip each other's
-rows), then an ``UPDATE ... WHERE`` conditional on that same state, which is the atomic claim on
-SQLite (no SKIP LOCKED there). Each claim gets a fresh token; heartbeats and the final write are
-conditional on it, so a worker that lost its lease cannot overwrite its successor. A worker that
-dies stops heartbeating, its lease runs out and another worker takes the job up again.
+transaction: pick the next job that is queued or whose lease ran out, in a round robin over the
+clients (``SELECT ... FOR UPDATE SKIP LOCKED`` on PostgreSQL, so concurrent workers skip each
+other's rows), then an ``UPDATE ... WHERE`` conditional on that same state, which is the atomic
+claim on SQLite (no SKIP LOCKED there). Each claim gets a fresh token; heartbeats and the final
+write are conditional on it, so a worker that lost its lease cannot overwrite its successor. A
+worker that dies stops heartbeating, its lease runs out and another worker takes the job up again;
+a job that lost its lease MAX_ATTEMPTS times is a poison job: it is failed (``gave_up``,
+:func:`app.crud.retire_lost_jobs`) and never claimed again.
+
+A plan runs in a thread of its own while the worker's loop watches the clock: still running
+OVERRUN_FACTOR x ``time_budget_s`` + OVERRUN_SLACK_S after its start, its job is failed
+(``overran_budget``) and released, the planner is told to stop (its next progress report raises
+:class:`PlanningCancelled`) and the worker goes on with the next job. A Python thread cannot be
+killed: a planner stuck in native code without a progress report runs on until it returns (its
+result is discarded); the worker's heartbeat counts such threads and ``/readyz`` shows them.
+Each worker also runs a :class:`app.callbacks.WebhookSender` thread (webhooks on).
 
 A planning job reads the active model versions (router and allocator) once, when it starts, and
 plans with those versions' weights files to the end; a version activated meanwhile is used from
@@ -24,19 +34,22 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import cast
 
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
+from models.airspace import AirspaceTooComplex
+
 from . import crud
 from .config import Settings
 from .crud import Claim
-from .planning import VersionFile, plan_mission
+from .planning import AirspaceLimits, VersionFile, plan_mission
 from .progress import MissionProgress
-from .schemas import MissionCreate
+from .schemas import MissionCreate, MissionResult
 from .tables import new_id
 
-__all__ = ["Claim", "Worker", "serve_workers", "start_embedded"]
+__all__ = ["Claim", "PlanningCancelled", "Worker", "serve_workers", "start_embedded"]
 
 log = logging.getLogger("uavplan.worker")
 
@@ -45,6 +58,10 @@ log = logging.getLogger("uavplan.worker")
 BEAT_S = 1.0
 #: Longest pause of the loop after repeated errors (seconds); it doubles from POLL_S up to this.
 MAX_BACKOFF_S = 5.0
+
+
+class PlanningCancelled(Exception):
+    """Raised in an overrunning planner's thread at its next progress report: its job was failed."""
 
 
 def _one_line(exc: BaseException) -> str:
@@ -73,12 +90,30 @@ class Worker:
         self.name = name or f"{socket.gethostname()}:{os.getpid()}:{new_id()[:6]}"
         self.on_finish = on_finish
         self.alive_at = time.monotonic()
+        self.abandoned: list[threading.Thread] = []  # planner threads that overran, still to end
 
     # -- claiming and holding --------------------------------------------------------
     def claim(self) -> Claim | None:
-        """Claim the oldest claimable job, or None (also when another worker won the race)."""
+        """Retire the poison jobs, then claim the next job in the fair order, or None (also when
+        another worker won the race)."""
         with self.sessions() as session:
-            return crud.claim_job(session, self.name, self.settings.lease_s)
+            retired = crud.retire_lost_jobs(session, self.settings.max_attempts)
+        for mission_id in retired:
+            log.error("mission %s: gave up after %d lost attempts", mission_id, self.settings.max_attempts)
+            self._finished(mission_id)
+        with self.sessions() as session:
+            return crud.claim_job(
+                session,
+                self.name,
+                self.settings.lease_s,
+                max_lost=self.settings.max_attempts,
+                max_running_work=self.settings.client_max_running_work,
+            )
+
+    def overrunning(self) -> int:
+        """Planner threads this worker gave up on that still run."""
+        self.abandoned = [thread for thread in self.abandoned if thread.is_alive()]
+        return len(self.abandoned)
 
     def heartbeat(self, claim: Claim) -> bool:
         """Renew the lease; False once the job is no longer ours."""
@@ -106,7 +141,7 @@ class Worker:
                 continue  # a stuck loop stops beating: /readyz will say so
             try:
                 with self.sessions() as session:
-                    crud.beat(session, self.name)
+                    crud.beat(session, self.name, self.overrunning())
             except Exception:
                 log.debug("worker heartbeat failed", exc_info=True)
         try:
@@ -125,9 +160,7 @@ class Worker:
         holder = threading.Thread(target=self._hold, args=(claim, done), daemon=True)
         holder.start()
         try:
-            if claim.attempts > self.settings.max_attempts:
-                self._fail(claim, "gave_up", f"gave up after {claim.attempts - 1} attempts")
-            elif claim.kind == "plan":
+            if claim.kind == "plan":
                 self._plan(claim)
             else:
                 from .training import run_training  # lazy: the only path to torch
@@ -135,6 +168,8 @@ class Worker:
                 run_training(self, claim)
         except OperationalError:
             raise  # the database, not the job: the loop backs off and the lease brings the job back
+        except AirspaceTooComplex as exc:  # the request's zones, not a bug: say so, never retry it
+            self._fail(claim, "airspace_too_complex", str(exc)[:300])
         except Exception as exc:  # a bug or bad data: record it, never lose the job silently
             log.exception("job %s (%s) failed", claim.job_id, self._subject(claim))
             self._fail(claim, "planner_error", _one_line(exc))
@@ -160,6 +195,9 @@ class Worker:
         self.alive_at = time.monotonic()
         beating = threading.Thread(target=self._beat, args=(stop,), name=f"beat-{self.name}", daemon=True)
         beating.start()
+        from .callbacks import WebhookSender
+
+        WebhookSender(self.settings, self.sessions).start(stop)
         if ready is not None:
             ready.set()
         pause = self.settings.poll_s
@@ -176,14 +214,56 @@ class Worker:
 
     # -- job kinds --------------------------------------------------------------------
     def _plan(self, claim: Claim) -> None:
+        """Plan the mission in a thread of its own; fail the job if it overruns (module docstring)."""
+        factor, slack = self.settings.overrun_factor, self.settings.overrun_slack_s
         with self.sessions() as session:
             # read once: the versions this mission plans with, whatever is activated meanwhile
-            job = crud.start_planning(session, claim.job_id)
+            job = crud.start_planning(session, claim.job_id, factor, slack)
+        limit_s = factor * job.request.time_budget_s + slack
+        cancelled = threading.Event()
+        outcome: dict[str, object] = {}
+
+        def plan() -> None:
+            try:
+                outcome["result"] = self._run_planner(job, cancelled)
+            except BaseException as exc:  # handed to the loop's thread, which records it
+                outcome["error"] = exc
+
+        runner = threading.Thread(target=plan, name=f"plan-{job.mission_id[:8]}", daemon=True)
+        runner.start()
+        runner.join(limit_s)
+        if runner.is_alive():
+            cancelled.set()
+            self.abandoned.append(runner)
+            log.error("mission %s overran %.0f s; failed, its planner told to stop", job.mission_id, limit_s)
+            self._fail(
+                claim,
+                "overran_budget",
+                f"still planning {limit_s:.0f} s after its start (OVERRUN_FACTOR {factor:g} x time_budget_s "
+                f"{job.request.time_budget_s:g} s + OVERRUN_SLACK_S {slack:g} s); stopped",
+            )
+            return
+        if "error" in outcome:
+            raise cast(BaseException, outcome["error"])
+        with self.sessions() as session:
+            if not crud.finish_mission(session, claim, job.mission_id, cast(MissionResult, outcome["result"])):
+                return
+        self._finished(job.mission_id)
+
+    def _run_planner(self, job: crud.PlanningJob, cancelled: threading.Event) -> MissionResult:
+        """The plan of ``job``, its progress written as it goes; raises :class:`PlanningCancelled` at
+        the first progress report after ``cancelled`` is set."""
         started = time.time()
         request = job.request
         budget = max(0.1, request.time_budget_s - (started - job.created_at))  # time spent queued counts
         with MissionProgress(self.sessions, job.mission_id) as progress:
-            result = plan_mission(
+
+            def report(phase: str, best_objective: float | None = None) -> None:
+                if cancelled.is_set():
+                    raise PlanningCancelled(f"mission {job.mission_id} overran its budget")
+                progress.report(phase, best_objective)
+
+            return plan_mission(
                 request,
                 time_budget_s=min(budget, request.time_budget_s),
                 overhead_s=self.settings.overhead_s,
@@ -192,21 +272,12 @@ class Worker:
                 allocator=_version_file(job.allocator),
                 device=self.settings.device,
                 queued_s=started - job.created_at,
-                on_progress=progress.report,
+                on_progress=report,
+                airspace=AirspaceLimits.of(self.settings),
             )
-        with self.sessions() as session:
-            if not crud.finish_mission(session, claim, job.mission_id, result):
-                return
-        self._finished(job.mission_id)
 
     def _finished(self, mission_id: str) -> None:
-        """After a mission is done or failed: its webhook (in the background), then ``on_finish``."""
-        try:
-            from .callbacks import deliver_in_background
-
-            deliver_in_background(self.settings, self.sessions, mission_id)
-        except Exception:
-            log.warning("webhook of mission %s not started", mission_id, exc_info=True)
+        """After a mission is done or failed (its webhook is due by then): ``on_finish``."""
         if self.on_finish is not None:
             try:
                 self.on_finish(mission_id)

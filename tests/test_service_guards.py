@@ -157,10 +157,15 @@ def test_readyz_needs_a_live_worker(fresh_database_url, tmp_path):
         for probe in ("/readyz", "/healthz"):
             response = client.get(probe)
             assert (response.status_code, response.headers["retry-after"]) == (503, "2")
-            assert response.json() == {"status": "unavailable", "database": "ok", "workers": 0, "auth": "open"}
+            assert response.json() == {
+                "status": "unavailable", "database": "ok", "workers": 0, "auth": "open", "overdue_jobs": 0,
+                "overrunning": 0,
+            }  # fmt: skip
     with TestClient(create_app(make_settings(fresh_database_url, tmp_path))) as client:
         wait_ready(client)
-        assert client.get("/readyz").json() == {"status": "ok", "database": "ok", "workers": 1, "auth": "open"}
+        assert client.get("/readyz").json() == {
+            "status": "ok", "database": "ok", "workers": 1, "auth": "open", "overdue_jobs": 0, "overrunning": 0,
+        }  # fmt: skip
 
 
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")

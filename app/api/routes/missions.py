@@ -112,7 +112,9 @@ def _zone_errors(body: MissionCreate) -> list[tuple[tuple, str]]:
 def _submit(request: Request, body: MissionCreate, key: str | None, owner: str | None, parent_id=None) -> tuple:
     settings = request.app.state.settings
     with request.app.state.sessions() as session:
-        return crud.submit_mission(session, body, key, owner, settings.max_queue_depth, parent_id)
+        return crud.submit_mission(
+            session, body, key, owner, settings.max_queue_depth, parent_id, client_max_queued=settings.client_max_queued
+        )
 
 
 #: Answers of POST /plan (and of replan) beside 201.
@@ -120,6 +122,7 @@ PLAN_ANSWERS: Answers = {
     200: {"model": MissionPublic, "description": "Idempotent retry: the mission first created with this key"},
     202: {"model": MissionPublic, "description": "Accepted (?wait=false, or not finished within the wait)"},
     409: {"model": Message, "description": "Idempotency-Key reused with a different body"},
+    429: {"model": Message, "description": "This client has CLIENT_MAX_QUEUED missions queued; see Retry-After"},
     **BODY_ERRORS,
     **COMMON,
 }
@@ -147,8 +150,9 @@ async def plan(
 ) -> MissionPublic:
     """Plan a mission. Waits up to ``time_budget_s`` + ``WAIT_GRACE_S`` for the plan (201), else 202.
 
-    503 with ``Retry-After`` when MAX_QUEUE_DEPTH planning jobs are queued already (nothing is
-    stored: retry with the same Idempotency-Key).
+    429 with ``Retry-After`` when the calling client has CLIENT_MAX_QUEUED missions queued, 503 with
+    ``Retry-After`` when MAX_QUEUE_DEPTH planning jobs are queued in all (nothing is stored either
+    way: retry with the same Idempotency-Key).
     """
     deadline = time.monotonic() + body.time_budget_s + settings.wait_grace_s
     return await _plan(body, request, response, settings, client, wait, idempotency_key, deadline)
@@ -161,6 +165,12 @@ async def _plan(body, request, response, settings, client, wait, idempotency_key
         mission, created = await run_in_threadpool(_submit, request, body, idempotency_key, owner_of(client), parent_id)
     except crud.IdempotencyConflict:
         raise HTTPException(status.HTTP_409_CONFLICT, "Idempotency-Key was used with a different request") from None
+    except crud.ClientOverLimit:
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            f"This client has {settings.client_max_queued} missions queued (CLIENT_MAX_QUEUED); retry later",
+            headers={"Retry-After": str(settings.retry_after_s)},
+        ) from None
     if wait and mission.status not in ("done", "failed"):
         await request.app.state.waiter.wait(mission.id, deadline - time.monotonic())
     mission, result = await run_in_threadpool(_read, request, mission.id, client)

@@ -1,0 +1,162 @@
+"""Durable webhooks: a delivery is a row the workers drive (attempts, next try, last error), so a
+restart resumes it and its attempt count is true; a try cut off by a dead worker is made again
+(at least once). SQLite and PostgreSQL each."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+
+import httpx
+import pytest
+from conftest_service import make_settings
+from service_jobs import sessions_fixture, submit  # noqa: F401 -- a fixture
+from sqlalchemy import select, update
+from test_service_webhooks import SECRET, Receiver
+
+from app import crud
+from app.callbacks import deliver_due
+from app.tables import WebhookDelivery
+from app.webhooks import SIGNATURE_HEADER, TIMESTAMP_HEADER, verify
+
+
+@pytest.fixture
+def receiver() -> Iterator[Receiver]:
+    found = Receiver()
+    yield found
+    found.server.shutdown()
+    found.server.server_close()
+
+
+def hook_settings(url: str, tmp_path, **changes):
+    hooks = {"webhook_allowed_hosts": "127.0.0.1", "webhook_secret": SECRET, "webhook_backoff_s": 0.05}
+    return make_settings(url, tmp_path, **{**hooks, "webhook_attempts": 4, **changes})
+
+
+def finish(sessions, mission_id: str) -> None:
+    """Claim the mission's job and end it failed: the mission is finished, its webhook due."""
+    with sessions() as session:
+        claim = crud.claim_job(session, "w", 60.0)
+        assert claim is not None
+        crud.start_planning(session, claim.job_id)
+    with sessions() as session:
+        assert crud.fail_job(session, claim, "planner_error", "test: finished without a plan") == mission_id
+
+
+def delivery(sessions, mission_id: str) -> WebhookDelivery:
+    with sessions() as session:
+        return session.scalars(select(WebhookDelivery).where(WebhookDelivery.mission_id == mission_id)).one()
+
+
+def callback(sessions, mission_id: str) -> dict:
+    with sessions() as session:
+        found = crud.get_mission(session, mission_id)
+        assert found is not None and found[0].callback is not None
+        return found[0].callback
+
+
+def drive(settings, sessions, until, timeout: float = 10.0) -> None:
+    """Make the due tries (one worker's sender, in this thread) until ``until()``."""
+    deadline = time.monotonic() + timeout
+    with httpx.Client(timeout=5.0) as http:
+        while not until():
+            assert time.monotonic() < deadline, "the delivery did not get there"
+            if not deliver_due(settings, sessions, http):
+                time.sleep(0.02)
+
+
+def test_delivery_is_a_row_due_once_the_mission_finishes(sessions, fresh_database_url, tmp_path, receiver):
+    """Stored with its mission, not due while it runs; the receiver fails twice (503, 500), the third try
+    delivers: attempts 3, the mission's callback says so, each POST is signed over the mission's JSON."""
+    settings = hook_settings(fresh_database_url, tmp_path)
+    mission_id = submit(sessions, callback_url=receiver.url)
+    assert delivery(sessions, mission_id).next_at is None
+    with httpx.Client() as http:
+        assert deliver_due(settings, sessions, http) is False  # not due: the mission has not finished
+    receiver.statuses = [503, 500]
+    finish(sessions, mission_id)
+    drive(settings, sessions, lambda: delivery(sessions, mission_id).state != "pending")
+    row = delivery(sessions, mission_id)
+    assert (row.state, row.attempts, row.last_status, row.last_error) == ("delivered", 3, 200, None)
+    state = callback(sessions, mission_id)
+    assert (state["state"], state["attempts"], state["last_status"]) == ("delivered", 3, 200)
+    assert [code for _, _, code in receiver.got] == [503, 500, 200]
+    for headers, raw, _ in receiver.got:
+        assert verify(raw, SECRET, headers[TIMESTAMP_HEADER], headers[SIGNATURE_HEADER], now=time.time())
+        assert json.loads(raw)["id"] == mission_id and json.loads(raw)["status"] == "failed"
+
+
+def test_a_restart_resumes_the_delivery_with_its_true_count(sessions, fresh_database_url, tmp_path, receiver):
+    """Two failed tries, then the process 'restarts' (a new engine and sender, nothing in memory): the
+    third try is made by the new one and the count goes on from 2 (not 0); 4 tries in all at most."""
+    settings = hook_settings(fresh_database_url, tmp_path)
+    mission_id = submit(sessions, callback_url=receiver.url)
+    finish(sessions, mission_id)
+    receiver.statuses = [500, 500, 500]
+    drive(
+        settings,
+        sessions,
+        lambda: delivery(sessions, mission_id).attempts == 2 and not delivery(sessions, mission_id).claim_token,
+    )
+    assert callback(sessions, mission_id)["attempts"] == 2 and callback(sessions, mission_id)["state"] == "pending"
+    from app.db import make_engine, make_session_factory
+
+    engine = make_engine(fresh_database_url)  # the restarted process
+    try:
+        fresh = make_session_factory(engine)
+        drive(settings, fresh, lambda: delivery(fresh, mission_id).state != "pending")
+    finally:
+        engine.dispose()
+    row = delivery(sessions, mission_id)
+    assert (row.state, row.attempts) == ("delivered", 4)
+    assert [code for _, _, code in receiver.got] == [500, 500, 500, 200]
+
+
+def test_a_try_cut_off_by_a_dead_worker_is_made_again_after_its_lease(sessions, fresh_database_url, tmp_path, receiver):
+    """A worker claims a try and dies before recording it: the try counts (attempts 1) and, once its lease
+    has run out (moved into the past here), another worker makes the next (attempts 2) and delivers."""
+    settings = hook_settings(fresh_database_url, tmp_path)
+    mission_id = submit(sessions, callback_url=receiver.url)
+    finish(sessions, mission_id)
+    with sessions() as session:
+        lost = crud.claim_delivery(session, 60.0)
+    assert lost is not None and lost.attempt == 1
+    with httpx.Client() as http:
+        assert deliver_due(settings, sessions, http) is False  # the lease still runs
+    with sessions() as session:  # the minute passes
+        session.execute(update(WebhookDelivery).values(lease_until=time.time() - 1))
+        session.commit()
+    drive(settings, sessions, lambda: delivery(sessions, mission_id).state == "delivered")
+    assert delivery(sessions, mission_id).attempts == 2
+    with sessions() as session:  # the dead worker's late record is fenced off
+        assert crud.record_delivery(session, lost, status=500, error="HTTP 500", retry_at=None) is False
+    assert delivery(sessions, mission_id).state == "delivered"
+
+
+def test_client_error_ends_the_delivery_and_the_tries_run_out(sessions, fresh_database_url, tmp_path, receiver):
+    """A 404 is final (failed after 1 try); four 500s use up WEBHOOK_ATTEMPTS 4 (failed, last_error HTTP 500)."""
+    settings = hook_settings(fresh_database_url, tmp_path)
+    first = submit(sessions, callback_url=receiver.url)
+    finish(sessions, first)
+    receiver.statuses = [404]
+    drive(settings, sessions, lambda: delivery(sessions, first).state != "pending")
+    assert (delivery(sessions, first).state, delivery(sessions, first).attempts) == ("failed", 1)
+    second = submit(sessions, callback_url=receiver.url)
+    finish(sessions, second)
+    receiver.statuses = [500] * 4
+    drive(settings, sessions, lambda: delivery(sessions, second).state != "pending")
+    row = delivery(sessions, second)
+    assert (row.state, row.attempts, row.last_error) == ("failed", 4, "HTTP 500")
+    assert callback(sessions, second)["state"] == "failed"
+
+
+def test_url_off_this_workers_allow_list_fails_without_a_try(sessions, fresh_database_url, tmp_path, receiver):
+    """The allow-list changed since the mission was accepted: failed, no request sent, attempts 0."""
+    settings = hook_settings(fresh_database_url, tmp_path, webhook_allowed_hosts="hooks.example.org")
+    mission_id = submit(sessions, callback_url=receiver.url)
+    finish(sessions, mission_id)
+    drive(settings, sessions, lambda: delivery(sessions, mission_id).state != "pending")
+    row = delivery(sessions, mission_id)
+    assert (row.state, row.attempts) == ("failed", 0) and "allow-list" in row.last_error
+    assert receiver.got == []
