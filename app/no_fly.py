@@ -37,7 +37,7 @@ class AirspaceLimits:
     AIRSPACE_MAX_CORNERS; :class:`models.airspace.Airspace`)."""
 
     share: float = 0.5
-    max_mb: float = 1536.0
+    max_mb: float = 4096.0
     max_corners: int = 1500
 
     @classmethod

@@ -141,7 +141,9 @@ def plan_mission(
     limits = airspace or AirspaceLimits()
     air = mission_airspace(request, frame, limits)
     if air is not None:
-        deadline = time.monotonic() - (time.perf_counter() - t0) + limits.share * time_budget_s
+        # the zones get their share of the mission's own budget, even when it waited in the queue
+        share_s = limits.share * max(time_budget_s, request.time_budget_s)
+        deadline = time.monotonic() - (time.perf_counter() - t0) + share_s
         instance = instance.replace(dist_matrix=air.dist_matrix(instance, deadline))
     at_hand = _at_hand(router, allocator)
     name = resolve(request.planner or DEFAULT_PLANNER, at_hand)
