@@ -160,3 +160,46 @@ def test_url_off_this_workers_allow_list_fails_without_a_try(sessions, fresh_dat
     row = delivery(sessions, mission_id)
     assert (row.state, row.attempts) == ("failed", 0) and "allow-list" in row.last_error
     assert receiver.got == []
+
+
+@pytest.mark.slow  # two server start-ups: about 30 s on the loaded 2-core machine, as test_restart_keeps_missions
+def test_a_killed_servers_pending_webhook_is_delivered_after_the_restart(tmp_path, receiver):
+    """Real `uavplan serve` (SQLite file): the receiver fails the first 3 tries; the server is killed
+    (SIGKILL) between the 2nd and 3rd; after the restart the delivery goes on from attempts 2 and is
+    delivered at the 4th try, the receiver having got exactly 4 POSTs."""
+    import signal
+
+    from test_service_processes import _mission, _serve, _stop
+
+    env = {
+        "DATABASE_URL": f"sqlite:///{tmp_path / 'uavplan.db'}", "WEIGHTS_DIR": str(tmp_path),
+        "WEBHOOK_ALLOWED_HOSTS": "127.0.0.1", "WEBHOOK_SECRET": SECRET, "WEBHOOK_BACKOFF_S": "0.5",
+        "WEBHOOK_ATTEMPTS": "5", "POLL_S": "0.05",
+    }  # fmt: skip
+    receiver.statuses = [500, 500, 500]
+    log = tmp_path / "serve.log"
+    proc, url = _serve(env, log)
+    try:
+        created = httpx.post(f"{url}/plan", json={**_mission(0.5), "callback_url": receiver.url}, timeout=30)
+        assert created.status_code == 201, created.text
+        mission_url = f"{url}/missions/{created.json()['id']}"
+        deadline = time.monotonic() + 20
+        # the 2nd try recorded (a 1 s wait before the 3rd): kill the server then
+        while (state := httpx.get(mission_url).json()["callback"])["attempts"] < 2 or state["last_status"] is None:
+            assert time.monotonic() < deadline, state
+            time.sleep(0.02)
+        _stop(proc, signal.SIGKILL)
+        assert state["state"] == "pending" and state["attempts"] == 2, state
+    finally:
+        _stop(proc)
+    proc, url = _serve(env, log)
+    try:
+        deadline = time.monotonic() + 20
+        mission_url = f"{url}/missions/{created.json()['id']}"  # the new server's port
+        while (state := httpx.get(mission_url).json()["callback"])["state"] == "pending":
+            assert time.monotonic() < deadline, state
+            time.sleep(0.05)
+        assert (state["state"], state["attempts"], state["last_status"]) == ("delivered", 4, 200), state
+        assert [code for _, _, code in receiver.got] == [500, 500, 500, 200]
+    finally:
+        _stop(proc)
