@@ -32,13 +32,20 @@ __all__ = ["AirspaceLimits", "MissionAirspace", "base_errors", "mission_airspace
 
 @dataclass(frozen=True)
 class AirspaceLimits:
-    """What preparing a mission's zones may cost: a ``share`` of its time budget, ``max_mb`` MiB of
-    distance arrays, ``max_corners`` routing corners (settings AIRSPACE_SHARE, AIRSPACE_MAX_MB,
-    AIRSPACE_MAX_CORNERS; :class:`models.airspace.Airspace`)."""
+    """What preparing a mission's zones may cost: a ``share`` of its time budget (at least ``min_s``),
+    ``max_mb`` MiB of distance arrays, ``max_corners`` routing corners (settings AIRSPACE_SHARE,
+    AIRSPACE_MAX_MB, AIRSPACE_MAX_CORNERS; :class:`models.airspace.Airspace`)."""
 
     share: float = 0.5
     max_mb: float = 4096.0
     max_corners: int = 1500
+    #: The least time the zones get whatever the budget (seconds): a short budget never fails a
+    #: mission whose few zones take tens of milliseconds.
+    min_s: float = 1.0
+
+    def seconds(self, budget_s: float) -> float:
+        """Seconds the zones of a mission of ``budget_s`` may take: ``share`` of it, at least ``min_s``."""
+        return max(self.share * budget_s, self.min_s)
 
     @classmethod
     def of(cls, settings) -> AirspaceLimits:

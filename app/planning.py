@@ -142,7 +142,7 @@ def plan_mission(
     air = mission_airspace(request, frame, limits)
     if air is not None:
         # the zones get their share of the mission's own budget, even when it waited in the queue
-        share_s = limits.share * max(time_budget_s, request.time_budget_s)
+        share_s = limits.seconds(max(time_budget_s, request.time_budget_s))
         deadline = time.monotonic() - (time.perf_counter() - t0) + share_s
         instance = instance.replace(dist_matrix=air.dist_matrix(instance, deadline))
     at_hand = _at_hand(router, allocator)
