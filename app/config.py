@@ -105,7 +105,7 @@ class Settings(BaseSettings):
         "metric); past it the mission fails with error_code airspace_too_complex.",
     )
     airspace_max_mb: float = Field(
-        default=1536.0,
+        default=4096.0,
         gt=0,
         description="Most memory (MiB) the no-fly-zone distance arrays of one mission may take; a mission that "
         "needs more fails at once with error_code airspace_too_complex.",

@@ -23,6 +23,7 @@ from pydantic import (
     WithJsonSchema,
     field_validator,
     model_serializer,
+    model_validator,
 )
 from pydantic.config import JsonDict
 from pydantic_core import PydanticCustomError
@@ -304,7 +305,10 @@ class MissionCreate(BaseModel):
         max_length=MAX_ZONES,
         description="No-fly zones: GeoJSON Polygon / MultiPolygon geometries, Features or FeatureCollections "
         "(WGS84 [lon, lat]); routes fly around them, targets inside are unserved (in_no_fly_zone), a base "
-        "inside is a 422.",
+        f"inside is a 422. At most {MAX_ZONES} polygons and {MAX_ZONE_VERTICES} vertices in all, with "
+        "no_fly_zones_ed269: FeatureCollections and MultiPolygons are flattened, each part counting as one "
+        "polygon. A zone the planner cannot honour is a 422, never dropped: one past 85 degrees of latitude, "
+        "wider than 180 degrees of longitude (cut a zone at the antimeridian) or over 250,000 km2.",
     )
     no_fly_zones_ed269: dict[str, Any] | list[dict[str, Any]] | None = Field(
         default=None,
@@ -339,7 +343,7 @@ class MissionCreate(BaseModel):
     def _zones_readable(cls, zones: list[dict[str, Any]]) -> list[dict[str, Any]]:
         from .airspace_io import check_zone_items
 
-        check_zone_items(zones, MAX_ZONE_VERTICES)
+        check_zone_items(zones, MAX_ZONES, MAX_ZONE_VERTICES)
         return zones
 
     @field_validator("no_fly_zones_ed269")
@@ -355,6 +359,16 @@ class MissionCreate(BaseModel):
     @classmethod
     def _fleet_unique(cls, fleet: list[UAVIn]) -> list[UAVIn]:
         return _unique_ids(fleet, "UAV")
+
+    @model_validator(mode="after")
+    def _zones_within_limits(self) -> MissionCreate:
+        """The zone limits hold over both zone fields together (each is checked alone first)."""
+        if self.no_fly_zones and self.no_fly_zones_ed269 is not None:
+            from .airspace_io import check_limits
+            from .no_fly import mission_zones
+
+            check_limits(mission_zones(self), MAX_ZONES, MAX_ZONE_VERTICES, "no_fly_zones + no_fly_zones_ed269")
+        return self
 
     def bases(self) -> list[tuple[LonLat, LonLat]]:
         """Each UAV's start and end base, in fleet order: its own, else the depot."""

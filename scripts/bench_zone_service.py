@@ -75,8 +75,9 @@ def main() -> None:
                     raise SystemExit("the service did not become ready")
                 time.sleep(0.2)
             t0 = time.monotonic()
-            answer = client.post("/plan?wait=false", content=body.model_dump_json(exclude_none=True))
-            answer.raise_for_status()
+            answer = client.post("/plan?wait=false", json=body.model_dump(mode="json", exclude_none=True))
+            if answer.status_code not in (201, 202):
+                raise SystemExit(f"POST /plan answered {answer.status_code}: {answer.text[:500]}")
             mission_id, slowest = answer.json()["id"], 0.0
             while True:
                 t = time.monotonic()
@@ -94,6 +95,8 @@ def main() -> None:
                 f"(served {summary.get('served', '-')}); slowest /livez {slowest * 1000:.0f} ms; "
                 f"server peak RSS {_peak_mib(server.pid):,.0f} MiB"
             )
+            if summary.get("timings"):
+                print("timings: " + ", ".join(f"{k} {v:.1f}" for k, v in summary["timings"].items()))
             if mission.get("error"):
                 print(f"error: {mission['error']}")
     finally:
