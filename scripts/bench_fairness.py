@@ -4,7 +4,7 @@
         --light 20 --light-targets 20 --light-budget 2 --workers 2 --running-work 60000
 
 Starts a fresh PostgreSQL database (``--pg``, trust auth), ``uavplan serve --no-worker`` and
-``uavplan worker --processes W`` with the keys ``heavy`` and ``light``. Client ``heavy`` queues its
+W ``uavplan worker`` processes with the keys ``heavy`` and ``light``. Client ``heavy`` queues its
 whole backlog at once (``wait=false``); then client ``light`` plans its missions one after another
 (``wait=true``), each timed from its ``created_at`` to its ``finished_at`` (the service's clock).
 Prints, per light mission, that time over its budget, and the light missions' median and maximum;
@@ -87,12 +87,10 @@ def main() -> None:
     port = _port()
     url = f"http://127.0.0.1:{port}"
     log = args.log.open("ab")
-    procs = [
-        subprocess.Popen([*UAVPLAN, "serve", "--no-worker", "--port", str(port), "--log-level", "warning"],
-                         cwd=ROOT, env=env, stdout=log, stderr=log),
-        subprocess.Popen([*UAVPLAN, "worker", "--processes", str(args.workers)], cwd=ROOT, env=env, stdout=log,
-                         stderr=log),
-    ]  # fmt: skip
+    serve = [*UAVPLAN, "serve", "--no-worker", "--port", str(port), "--log-level", "warning"]
+    # one `uavplan worker` process each (a SIGTERM to `worker --processes N` would not reach its children)
+    procs = [subprocess.Popen(command, cwd=ROOT, env=env, stdout=log, stderr=log)
+             for command in [serve] + [[*UAVPLAN, "worker"]] * args.workers]  # fmt: skip
     try:
         deadline = time.monotonic() + 120
         while True:

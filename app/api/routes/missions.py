@@ -41,6 +41,7 @@ BODY_ERRORS: Answers = {
 #: Answers every client route may give beside its own.
 COMMON: Answers = {
     401: {"model": Message, "description": "Client keys are configured and none (or a wrong one) was sent"},
+    429: {"model": Message, "description": "CLIENT_MAX_INFLIGHT requests of this client at once; see Retry-After"},
     503: {"model": Message, "description": "Database unavailable or overloaded; see Retry-After"},
 }
 
@@ -122,9 +123,13 @@ PLAN_ANSWERS: Answers = {
     200: {"model": MissionPublic, "description": "Idempotent retry: the mission first created with this key"},
     202: {"model": MissionPublic, "description": "Accepted (?wait=false, or not finished within the wait)"},
     409: {"model": Message, "description": "Idempotency-Key reused with a different body"},
-    429: {"model": Message, "description": "This client has CLIENT_MAX_QUEUED missions queued; see Retry-After"},
     **BODY_ERRORS,
     **COMMON,
+    429: {
+        "model": Message,
+        "description": "This client has CLIENT_MAX_QUEUED missions queued, or CLIENT_MAX_INFLIGHT requests at "
+        "once; see Retry-After",
+    },
 }
 
 
