@@ -89,18 +89,12 @@ def main() -> None:
     log = args.log.open("ab")
     serve = [*UAVPLAN, "serve", "--no-worker", "--port", str(port), "--log-level", "warning"]
     # one `uavplan worker` process each (a SIGTERM to `worker --processes N` would not reach its children)
-    procs = [subprocess.Popen(command, cwd=ROOT, env=env, stdout=log, stderr=log)
-             for command in [serve] + [[*UAVPLAN, "worker"]] * args.workers]  # fmt: skip
+    procs = [subprocess.Popen(serve, cwd=ROOT, env=env, stdout=log, stderr=log)]
     try:
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                if httpx.get(f"{url}/readyz", timeout=2).json().get("workers", 0) >= args.workers:
-                    break
-            except (httpx.TransportError, ValueError):
-                pass
-            assert time.monotonic() < deadline, "the service did not start"
-            time.sleep(0.5)
+        _until(lambda: httpx.get(f"{url}/livez", timeout=2).status_code == 200)  # migrated: start the workers
+        procs += [subprocess.Popen([*UAVPLAN, "worker"], cwd=ROOT, env=env, stdout=log, stderr=log)
+                  for _ in range(args.workers)]  # fmt: skip
+        _until(lambda: httpx.get(f"{url}/readyz", timeout=2).json().get("workers", 0) >= args.workers)
         rng = np.random.default_rng(2026)
         auth = {k: {"Authorization": f"Bearer {v}"} for k, v in KEYS.items()}
         with httpx.Client(base_url=url, timeout=args.light_budget + 600) as http:
@@ -143,6 +137,18 @@ def main() -> None:
                 proc.kill()
         with psycopg.connect(f"{args.pg}/postgres", autocommit=True) as admin:
             admin.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+def _until(condition, timeout_s: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            if condition():
+                return
+        except (httpx.TransportError, ValueError):
+            pass
+        assert time.monotonic() < deadline, "the service did not start"
+        time.sleep(0.5)
 
 
 def _wait(http: httpx.Client, mission_id: str, headers: dict) -> dict:
