@@ -7,10 +7,11 @@ from __future__ import annotations
 import threading
 import time
 
+import pytest
 from conftest_service import make_settings
 from fastapi.testclient import TestClient
 from service_jobs import mission_of_job, sessions_fixture, submit  # noqa: F401 -- a fixture
-from sqlalchemy import update
+from sqlalchemy import select, update
 
 from app import crud
 from app import worker as worker_module
@@ -157,3 +158,41 @@ def test_readyz_reports_a_worker_holding_a_job_past_its_budget(fresh_database_ur
         assert answer.status_code == 200, answer.text
         body = answer.json()
         assert (body["status"], body["workers"], body["overdue_jobs"], body["overrunning"]) == ("ok", 2, 1, 1)
+
+
+@pytest.mark.slow  # four worker start-ups: about 30 s on the loaded 2-core machine
+def test_a_job_that_kills_three_real_workers_fails_gave_up_and_the_next_is_planned(pg_url, tmp_path):
+    """Real `uavplan worker` processes (PostgreSQL, LEASE_S 1.5): each is SIGKILLed while it holds the
+    job of a 30 s mission; after the third, the fourth worker fails it gave_up and plans the next one."""
+    import httpx
+    from test_service_processes import _mission, _serve, _start, _stop
+
+    from app.db import make_engine, make_session_factory
+
+    env = {"DATABASE_URL": pg_url, "WEIGHTS_DIR": str(tmp_path), "LEASE_S": "1.5", "POLL_S": "0.1"}
+    server, url = _serve(env, tmp_path / "serve.log", "--no-worker")
+    engine = make_engine(pg_url)
+    jobs = make_session_factory(engine)
+    workers = []
+    try:
+        poison = httpx.post(f"{url}/plan?wait=false", json=_mission(30.0)).json()["id"]
+
+        def attempts() -> int:
+            with jobs() as session:
+                return session.scalars(select(Job.attempts).where(Job.mission_id == poison)).one()
+
+        for n in (1, 2, 3):
+            workers.append(_start(["worker"], env, tmp_path / f"worker{n}.log"))
+            wait_for(lambda n=n: attempts() == n, timeout=60, what=f"worker {n} to claim the job")
+            workers[-1].kill()  # mid-job: the planner has up to 30 s to go
+            workers[-1].wait()
+        following = httpx.post(f"{url}/plan?wait=false", json=_mission(1.0)).json()["id"]
+        workers.append(_start(["worker"], env, tmp_path / "worker4.log"))
+        status = lambda mission_id: httpx.get(f"{url}/missions/{mission_id}").json()  # noqa: E731
+        wait_for(lambda: status(following)["status"] in ("done", "failed"), timeout=60, what="the next mission")
+        assert (status(poison)["status"], status(poison)["error_code"]) == ("failed", "gave_up")
+        assert status(following)["status"] == "done" and attempts() == 3
+    finally:
+        for proc in (*workers, server):
+            _stop(proc)
+        engine.dispose()
