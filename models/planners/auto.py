@@ -26,8 +26,9 @@ to more than the fleet's capacity: the paper's regime), since PyVRP on the whole
 there (measured at N = 500-10000, docs/benchmarks.md, "Large missions"). When the payload cannot
 bind, the range does, every UAV serves many targets, and the decomposition's groups of
 neighbouring routes lose to PyVRP on the whole mission: with demands ten times lighter, J at
-0.98x of PyVRP at N = 1000, K = 20, 10 s and 0.90-0.93x at N = 3000, K = 40, 30 s. Such missions
-up to ``whole_targets`` targets (the largest size measured) go to PyVRP on the whole mission.
+0.991x of PyVRP at N = 1000, K = 20, 10 s and 0.968-0.974x at N = 3000, K = 40, 30 s (0.90-0.93x
+before ``decompose`` learnt to offer unserved targets to full groups). Such missions up to
+``whole_targets`` targets (the largest size measured) go to PyVRP on the whole mission.
 Insertion is no safety net on large missions: at N = 3000, K = 40 it takes about 9 s and reaches
 J 975 where decompose reaches about 1110.
 """
