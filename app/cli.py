@@ -96,6 +96,8 @@ def _cmd_generate(args) -> None:
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     label = "" if set(REGIMES[args.regime]) <= {"distribution"} else args.regime
+    if label and config.distribution == "clustered":
+        label += "-clustered"  # e.g. light demands on clustered targets
     for instance in generate_set(config, args.count, args.seed, label):
         write_instance(instance, out / f"{instance.name}.json")
     print(f"wrote {args.count} instances to {out}/")
