@@ -350,6 +350,7 @@ def start_embedded(
 
 def serve_workers() -> None:
     """One worker process (``uavplan worker``): settings from the environment, until SIGTERM/SIGINT."""
+    import multiprocessing
     import signal
 
     from .config import get_settings
@@ -362,6 +363,14 @@ def serve_workers() -> None:
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
+    parent = multiprocessing.parent_process()
+    if parent is not None:  # one of `uavplan worker --processes N`: stop with the parent, however it ends
+
+        def watch(parent=parent) -> None:
+            parent.join()
+            stop.set()
+
+        threading.Thread(target=watch, name="parent-watch", daemon=True).start()
     worker = Worker(settings, make_session_factory(engine))
     log.info("worker %s ready", worker.name)
     worker.run(stop)
