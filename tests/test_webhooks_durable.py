@@ -203,3 +203,56 @@ def test_a_killed_servers_pending_webhook_is_delivered_after_the_restart(tmp_pat
         assert [code for _, _, code in receiver.got] == [500, 500, 500, 200]
     finally:
         _stop(proc)
+
+
+def test_migration_0007_gives_pending_webhooks_their_rows(fresh_database_url):
+    """A database at 0006 with a finished mission whose webhook was pending (2 tries made), an unfinished
+    one and a delivered one: after 0007 the first has a due row counting 2, the second a row not yet due,
+    the third none; jobs get their mission's owner."""
+    from alembic import command
+    from alembic.config import Config
+    from sqlalchemy import text
+
+    from app.db import _ROOT, make_engine
+
+    engine = make_engine(fresh_database_url)
+    config = Config(str(_ROOT / "alembic.ini"))
+    config.set_main_option("script_location", str(_ROOT / "migrations"))
+
+    def to(revision: str) -> None:
+        with engine.begin() as connection:
+            config.attributes["connection"] = connection
+            command.upgrade(config, revision)
+
+    to("0006")
+    hook = {"callback_url": "http://127.0.0.1:9/hook"}
+    rows = [
+        ("done1", "done", {"state": "pending", "attempts": 2}),
+        ("queued1", "queued", {"state": "pending", "attempts": 0}),
+        ("sent1", "done", {"state": "delivered", "attempts": 1}),
+    ]
+    with engine.begin() as connection:
+        for mission_id, status, callback in rows:
+            connection.execute(
+                text(
+                    "INSERT INTO missions (id, status, request, request_hash, created_at, owner, callback) "
+                    "VALUES (:id, :status, :request, 'h', 0, 'gamma', :callback)"
+                ),
+                {"id": mission_id, "status": status, "request": json.dumps(hook), "callback": json.dumps(callback)},
+            )
+        connection.execute(
+            text(
+                "INSERT INTO jobs (kind, mission_id, status, attempts, created_at) "
+                "VALUES ('plan', 'queued1', 'queued', 0, 0)"
+            )
+        )
+    to("head")
+    with engine.connect() as connection:
+        found = {
+            row.mission_id: (row.state, row.attempts, row.next_at is not None)
+            for row in connection.execute(text("SELECT mission_id, state, attempts, next_at FROM webhook_deliveries"))
+        }
+        owner = connection.execute(text("SELECT owner FROM jobs")).scalar_one()
+    engine.dispose()
+    assert found == {"done1": ("pending", 2, True), "queued1": ("pending", 0, False)}
+    assert owner == "gamma"
