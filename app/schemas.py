@@ -527,8 +527,8 @@ class MissionPublic(BaseModel):
     parent_id: str | None = Field(default=None, description="The mission this one replans (POST .../replan).")
     callback: dict[str, Any] | None = Field(
         default=None,
-        description="The webhook's delivery: state (pending, delivered, failed), attempts, last_status, "
-        "delivered_at, last_error; null without a callback_url.",
+        description="The webhook's delivery: state (pending, delivered, failed), attempts (tries begun), "
+        "last_status, delivered_at, last_error, next_try_at (while pending and due); null without a callback_url.",
     )
     progress: MissionProgress | None = Field(
         default=None, description="While running (and after): the last progress the worker wrote."
