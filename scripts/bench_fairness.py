@@ -19,6 +19,7 @@ import socket
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 import uuid
 from datetime import datetime
@@ -69,7 +70,7 @@ def main() -> None:
     parser.add_argument("--light-budget", type=float, default=2.0)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--running-work", type=float, default=60_000.0)
-    parser.add_argument("--log", type=Path, default=Path("/tmp/bench_fairness.log"))
+    parser.add_argument("--log", type=Path, default=Path(tempfile.gettempdir()) / "bench_fairness.log")
     args = parser.parse_args()
 
     import psycopg
