@@ -126,7 +126,8 @@ class Settings(BaseSettings):
         default=240_000.0,
         gt=0,
         description="Targets x time_budget_s (target-seconds) of one client's missions running at once: a "
-        "worker starts no further job of a client at this limit (one always may run).",
+        "worker starts no further job of a client at this limit (one always may run; a service running open "
+        "is not capped).",
     )
     seed: int = Field(default=0, description="Planner seed.")
     max_train_steps: int = Field(

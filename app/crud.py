@@ -525,9 +525,10 @@ def claim_job(
     The next job, fair over owners (clients; training runs are one more): among the claimable jobs
     (queued, or whose lease ran out fewer than ``max_lost`` times), that of the owner whose latest
     claim is the oldest (never claimed: first), the owner's oldest job first: a round robin over
-    owners, so one client's backlog never waits another's out. An owner whose running jobs hold
+    owners, so one client's backlog never waits another's out. A client whose running jobs hold
     ``max_running_work`` target-seconds or more (targets x budget) gets no further job until they
-    end (one job always may run); concurrent workers may start one job each beyond that cap.
+    end (one job always may run; missions of a service running open, owner ``""``, are not capped);
+    concurrent workers may start one job each beyond that cap.
 
     One transaction: ``SELECT ... FOR UPDATE OF jobs SKIP LOCKED`` (PostgreSQL: concurrent workers
     skip each other's rows), then an ``UPDATE ... WHERE`` on the same state, the atomic claim on
@@ -543,7 +544,7 @@ def claim_job(
             .where(other.owner == Job.owner, other.status == "running", other.lease_until >= now)
             .scalar_subquery()
         )
-        query = query.where(or_(running == 0, running + Job.work <= max_running_work))
+        query = query.where(or_(Job.owner == "", running == 0, running + Job.work <= max_running_work))
     query = query.order_by(func.coalesce(served, 0.0), Job.created_at, Job.id)
     try:
         row = session.execute(query.limit(1).with_for_update(skip_locked=True, of=Job)).first()

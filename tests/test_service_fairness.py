@@ -64,6 +64,13 @@ def test_running_work_per_client_is_capped(sessions):
         assert crud.claim_job(session, "w", 3600.0) is not None  # without the cap it is taken
 
 
+def test_a_service_running_open_is_not_capped(sessions):
+    """Missions without a client (owner None: the service runs open) all run at once whatever the cap."""
+    for _ in range(3):
+        submit(sessions, None, targets=20, budget_s=1.0)
+    assert claim_order(sessions, 3, max_running_work=25.0) == [None, None, None]
+
+
 KEYS = "heavy:heavy-key,light:light-key"
 
 
