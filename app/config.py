@@ -129,6 +129,12 @@ class Settings(BaseSettings):
         "worker starts no further job of a client at this limit (one always may run; a service running open "
         "is not capped).",
     )
+    express_max_work: float = Field(
+        default=400.0,
+        ge=0,
+        description="An express worker beside the embedded one plans only missions of at most this many "
+        "targets x time_budget_s (target-seconds), so small missions never wait for a large one; 0: none.",
+    )
     seed: int = Field(default=0, description="Planner seed.")
     max_train_steps: int = Field(
         default=20_000,

@@ -517,6 +517,7 @@ def claim_job(
     *,
     max_lost: int | None = None,
     max_running_work: float | None = None,
+    max_work: float | None = None,
     now: float | None = None,
 ) -> Claim | None:
     """Claim the next job for ``worker``, with a lease of ``lease_s`` seconds and a fresh token;
@@ -528,7 +529,8 @@ def claim_job(
     owners, so one client's backlog never waits another's out. A client whose running jobs hold
     ``max_running_work`` target-seconds or more (targets x budget) gets no further job until they
     end (one job always may run; missions of a service running open, owner ``""``, are not capped);
-    concurrent workers may start one job each beyond that cap.
+    concurrent workers may start one job each beyond that cap. With ``max_work`` (an express
+    worker) only planning jobs of at most that many target-seconds are claimed.
 
     One transaction: ``SELECT ... FOR UPDATE OF jobs SKIP LOCKED`` (PostgreSQL: concurrent workers
     skip each other's rows), then an ``UPDATE ... WHERE`` on the same state, the atomic claim on
@@ -545,6 +547,8 @@ def claim_job(
             .scalar_subquery()
         )
         query = query.where(or_(Job.owner == "", running == 0, running + Job.work <= max_running_work))
+    if max_work is not None:
+        query = query.where(Job.kind == "plan", Job.work <= max_work)
     query = query.order_by(func.coalesce(served, 0.0), Job.created_at, Job.id)
     try:
         row = session.execute(query.limit(1).with_for_update(skip_locked=True, of=Job)).first()

@@ -1,8 +1,9 @@
 """Plan one mission request: WGS84 -> planning frame -> planner -> ground-checked routes -> summary.
 
-Runs in a worker, never on the request path. The default planner is :data:`DEFAULT_PLANNER`:
-``pyvrp`` had the best mean objective of every measured planner on N = 80..300, K = 6 at 3 s
-(docs/benchmarks.md; 0.6-5.5 % ahead of ``kmeans+ortools``, Wilcoxon p < 0.05 at every size).
+Runs in a worker, never on the request path. The default planner is :data:`DEFAULT_PLANNER`
+(``auto``, models/planners/auto.py: a portfolio of insertion and PyVRP below 500 targets, the
+decomposition planner on large payload-bound missions, PyVRP on large range-bound ones;
+docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -32,8 +33,8 @@ __all__ = [
     "planner_time_limit",
 ]
 
-#: The best planner measured so far at every size of docs/benchmarks.md: ``auto`` is ``pyvrp`` on
-#: small missions and the decomposition planner on large ones (models/planners/auto.py).
+#: The default planner: ``auto`` (models/planners/auto.py), built so that no kind of mission makes
+#: it collapse (docs/benchmarks.md, "A default planner that never collapses").
 DEFAULT_PLANNER = "auto"
 
 

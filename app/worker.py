@@ -84,11 +84,13 @@ class Worker:
         sessions: sessionmaker[Session],
         name: str | None = None,
         on_finish: Callable[[str], None] | None = None,
+        max_work: float | None = None,
     ) -> None:
         self.settings = settings
         self.sessions = sessions
         self.name = name or f"{socket.gethostname()}:{os.getpid()}:{new_id()[:6]}"
         self.on_finish = on_finish
+        self.max_work = max_work  # an express worker: only missions of at most this many target-seconds
         self.alive_at = time.monotonic()
         self.abandoned: list[threading.Thread] = []  # planner threads that overran, still to end
 
@@ -108,6 +110,7 @@ class Worker:
                 self.settings.lease_s,
                 max_lost=self.settings.max_attempts,
                 max_running_work=self.settings.client_max_running_work,
+                max_work=self.max_work,
             )
 
     def overrunning(self) -> int:
@@ -327,25 +330,36 @@ def warm_up() -> None:
 def start_embedded(
     settings: Settings, sessions: sessionmaker[Session], on_finish: Callable[[str], None] | None = None
 ) -> tuple[threading.Thread, threading.Event, threading.Event]:
-    """A supervised worker thread inside the web process; returns (supervisor, stop, ready).
+    """Supervised worker threads inside the web process; returns (supervisor, stop, ready).
 
-    The supervisor restarts the worker's thread whenever it ends before ``stop`` is set.
+    The main worker takes every job; with ``EXPRESS_MAX_WORK`` > 0 an express worker beside it takes
+    only planning missions of at most that many target-seconds, so small missions never wait for a
+    large one to finish. A supervisor restarts a worker's thread whenever it ends before ``stop``.
+    ``ready`` is the main worker's.
     """
     stop, ready = threading.Event(), threading.Event()
-    worker = Worker(settings, sessions, on_finish=on_finish)
+    supervisor = _supervised(Worker(settings, sessions, on_finish=on_finish), stop, ready, "uavplan-worker")
+    if settings.express_max_work > 0:
+        express = Worker(settings, sessions, on_finish=on_finish, max_work=settings.express_max_work)
+        _supervised(express, stop, threading.Event(), "uavplan-express-worker")
+    return supervisor, stop, ready
+
+
+def _supervised(worker: Worker, stop: threading.Event, ready: threading.Event, name: str) -> threading.Thread:
+    """A thread that runs ``worker`` until ``stop``, restarting it whenever it ends before."""
 
     def supervise() -> None:
         while not stop.is_set():
-            thread = threading.Thread(target=worker.run, args=(stop, ready), name="uavplan-worker", daemon=True)
+            thread = threading.Thread(target=worker.run, args=(stop, ready), name=name, daemon=True)
             thread.start()
             thread.join()
             if not stop.is_set():
                 log.error("worker thread %s ended; restarting it", worker.name)
-                stop.wait(settings.poll_s)
+                stop.wait(worker.settings.poll_s)
 
-    supervisor = threading.Thread(target=supervise, name="uavplan-worker-supervisor", daemon=True)
+    supervisor = threading.Thread(target=supervise, name=f"{name}-supervisor", daemon=True)
     supervisor.start()
-    return supervisor, stop, ready
+    return supervisor
 
 
 def serve_workers() -> None:

@@ -18,7 +18,7 @@ import time
 import numpy as np
 from shapely.geometry import Polygon
 
-from models.airspace import MAX_CORNERS, Airspace
+from models.airspace import Airspace
 
 
 def random_zones(
@@ -45,7 +45,7 @@ def main() -> None:
     parser.add_argument("--margin", type=float, default=0.005)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--radius", default="0.02,0.05", help="zone radius range LO,HI (planning units)")
-    parser.add_argument("--max-corners", type=int, default=MAX_CORNERS)
+    parser.add_argument("--max-corners", type=int, default=None, help="default: the Airspace's own")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
@@ -55,7 +55,8 @@ def main() -> None:
     times, corners, unreachable = [], 0, 0
     for _ in range(args.repeats):
         t0 = time.perf_counter()
-        air = Airspace(zones, margin=args.margin, max_corners=args.max_corners)  # built afresh: all is timed
+        corner_budget = {} if args.max_corners is None else {"max_corners": args.max_corners}
+        air = Airspace(zones, margin=args.margin, **corner_budget)  # built afresh: all is timed
         dist = air.distance_matrix(points)
         times.append(time.perf_counter() - t0)
         corners, unreachable = len(air.corners), int((air.zone_of(points) >= 0).sum())
@@ -63,7 +64,7 @@ def main() -> None:
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(
         f"{len(points)} points, {args.zones} zones x {args.vertices} vertices ({corners} convex corners), "
-        f"{unreachable} points in zones, simplified by {air.simplified_by:.4f}, peak RSS {peak:,.0f} MiB: "
+        f"{unreachable} points in zones, simplified by {getattr(air, 'simplified_by', 0.0):.4f}, peak RSS {peak:,.0f} MiB: "
         f"median {statistics.median(times):.2f} s over {args.repeats} "
         f"(min {min(times):.2f}, max {max(times):.2f})"
     )

@@ -4,7 +4,8 @@
         --light 20 --light-targets 20 --light-budget 2 --workers 2 --running-work 60000
 
 Starts a fresh PostgreSQL database (``--pg``, trust auth), ``uavplan serve --no-worker`` and
-W ``uavplan worker`` processes with the keys ``heavy`` and ``light``. Client ``heavy`` queues its
+W ``uavplan worker`` processes (``--workers 0``: ``uavplan serve`` with its embedded workers, the
+main one and the express one) with the keys ``heavy`` and ``light``. Client ``heavy`` queues its
 whole backlog at once (``wait=false``); then client ``light`` plans its missions one after another
 (``wait=true``), each timed from its ``created_at`` to its ``finished_at`` (the service's clock).
 Prints, per light mission, that time over its budget, and the light missions' median and maximum;
@@ -68,7 +69,7 @@ def main() -> None:
     parser.add_argument("--light", type=int, default=20)
     parser.add_argument("--light-targets", type=int, default=20)
     parser.add_argument("--light-budget", type=float, default=2.0)
-    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--workers", type=int, default=2, help="uavplan worker processes; 0: the embedded ones")
     parser.add_argument("--running-work", type=float, default=60_000.0)
     parser.add_argument("--log", type=Path, default=Path(tempfile.gettempdir()) / "bench_fairness.log")
     args = parser.parse_args()
@@ -88,14 +89,15 @@ def main() -> None:
     port = _port()
     url = f"http://127.0.0.1:{port}"
     log = args.log.open("ab")
-    serve = [*UAVPLAN, "serve", "--no-worker", "--port", str(port), "--log-level", "warning"]
+    embedded = args.workers == 0  # the web process's own workers (the main one and the express one)
+    serve = [*UAVPLAN, "serve", "--port", str(port), "--log-level", "warning", *([] if embedded else ["--no-worker"])]
     # one `uavplan worker` process each (a SIGTERM to `worker --processes N` would not reach its children)
     procs = [subprocess.Popen(serve, cwd=ROOT, env=env, stdout=log, stderr=log)]
     try:
         _until(lambda: httpx.get(f"{url}/livez", timeout=2).status_code == 200)  # migrated: start the workers
         procs += [subprocess.Popen([*UAVPLAN, "worker"], cwd=ROOT, env=env, stdout=log, stderr=log)
                   for _ in range(args.workers)]  # fmt: skip
-        _until(lambda: httpx.get(f"{url}/readyz", timeout=2).json().get("workers", 0) >= args.workers)
+        _until(lambda: httpx.get(f"{url}/readyz", timeout=2).json().get("workers", 0) >= max(args.workers, 1))
         rng = np.random.default_rng(2026)
         auth = {k: {"Authorization": f"Bearer {v}"} for k, v in KEYS.items()}
         with httpx.Client(base_url=url, timeout=args.light_budget + 600) as http:

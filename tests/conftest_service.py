@@ -109,6 +109,7 @@ def make_settings(database_url: str, tmp_path, **changes) -> Settings:
         "poll_s": 0.05,
         "train_config": smoke_train_config(),
         "cact_config": smoke_cact_config(),
+        "express_max_work": 0.0,  # one embedded worker, as the tests of order and counts assume
     }
     return Settings(**{**values, **changes})
 

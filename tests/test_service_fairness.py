@@ -136,3 +136,39 @@ def test_one_clients_flood_is_429_while_the_service_has_room():
             return [(answer.status_code, answer.headers.get("retry-after")) for answer in answers]
 
     assert asyncio.run(scenario()) == [(429, "7"), (503, "7"), (200, None), (200, None), (200, None)]
+
+
+def test_an_express_worker_claims_only_small_planning_jobs(sessions):
+    """With max_work 10 target-seconds a worker skips the 20 x 1 s mission queued first and takes the
+    4 x 0.5 s one; with nothing small left it claims nothing."""
+    big = submit(sessions, "heavy", targets=20, budget_s=1.0)
+    small = submit(sessions, "light")
+    with sessions() as session:
+        claim = crud.claim_job(session, "express", 3600.0, max_work=10.0)
+        assert claim is not None and mission_of_job(sessions, claim.job_id) == small
+        assert crud.claim_job(session, "express", 3600.0, max_work=10.0) is None
+        claim = crud.claim_job(session, "main", 3600.0)
+        assert claim is not None and mission_of_job(sessions, claim.job_id) == big
+
+
+def test_small_missions_are_planned_while_the_embedded_worker_plans_a_large_one(tmp_path):
+    """EXPRESS_MAX_WORK 100: a 5-target, 1 s mission posted after a 200-target, 8 s one (1,600
+    target-seconds) is done while the large one is still running."""
+    settings = make_settings(f"sqlite:///{tmp_path / 'express.db'}", tmp_path, express_max_work=100.0)
+    with TestClient(create_app(settings)) as client:
+        wait_until = time.monotonic() + 30
+        while client.get("/readyz").json().get("workers") != 2:
+            assert time.monotonic() < wait_until, "both workers heartbeat"
+            time.sleep(0.05)
+        large = small_mission(targets=200, budget_s=8.0).model_dump(mode="json") | {"planner": "pyvrp"}
+        big = client.post("/plan?wait=false", json=large).json()["id"]
+        while client.get(f"/missions/{big}").json()["status"] != "running":
+            assert time.monotonic() < wait_until, "the large mission starts"
+            time.sleep(0.05)
+        small = client.post("/plan?wait=false", json=small_mission(targets=5, budget_s=1.0).model_dump(mode="json"))
+        small_id = small.json()["id"]
+        while (status := client.get(f"/missions/{small_id}").json()["status"]) not in ("done", "failed"):
+            assert time.monotonic() < wait_until, "the small mission is planned"
+            time.sleep(0.05)
+        assert status == "done"
+        assert client.get(f"/missions/{big}").json()["status"] == "running"
