@@ -62,9 +62,10 @@ def main() -> None:
         corners, unreachable = len(air.corners), int((air.zone_of(points) >= 0).sum())
         assert dist.shape == (len(points), len(points))
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    simplified = getattr(air, "simplified_by", 0.0)  # 0 on code before the corner budget
     print(
         f"{len(points)} points, {args.zones} zones x {args.vertices} vertices ({corners} convex corners), "
-        f"{unreachable} points in zones, simplified by {getattr(air, 'simplified_by', 0.0):.4f}, peak RSS {peak:,.0f} MiB: "
+        f"{unreachable} points in zones, simplified by {simplified:.4f}, peak RSS {peak:,.0f} MiB: "
         f"median {statistics.median(times):.2f} s over {args.repeats} "
         f"(min {min(times):.2f}, max {max(times):.2f})"
     )

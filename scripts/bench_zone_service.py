@@ -5,7 +5,7 @@ how long ``/livez`` takes to answer meanwhile.
 
 Starts ``uavplan serve`` on a free loopback port with a throwaway SQLite file (its own process, ended
 by PID at the end), POSTs the mission of :func:`scripts.bench_zone_mission.request`, probes
-``/livez`` every 0.1 s until the mission is finished, and prints the mission's status (and
+``/livez`` every 0.1 s (the mission once a second) until it is finished, and prints the mission's status (and
 ``error_code``), its wall time from the POST, the slowest ``/livez`` answer and the server's peak
 resident memory (``VmHWM``).
 """
@@ -78,14 +78,15 @@ def main() -> None:
             answer = client.post("/plan?wait=false", json=body.model_dump(mode="json", exclude_none=True))
             if answer.status_code not in (201, 202):
                 raise SystemExit(f"POST /plan answered {answer.status_code}: {answer.text[:500]}")
-            mission_id, slowest = answer.json()["id"], 0.0
+            mission_id, slowest, probes = answer.json()["id"], 0.0, 0
             while True:
                 t = time.monotonic()
                 client.get("/livez").raise_for_status()
-                slowest = max(slowest, time.monotonic() - t)
-                mission = client.get(f"/missions/{mission_id}").json()
-                if mission["status"] in ("done", "failed"):
-                    break
+                slowest, probes = max(slowest, time.monotonic() - t), probes + 1
+                if probes % 10 == 0:  # the mission once a second (reading it re-validates its zones)
+                    mission = client.get(f"/missions/{mission_id}").json()
+                    if mission["status"] in ("done", "failed"):
+                        break
                 time.sleep(0.1)
             wall = time.monotonic() - t0
             summary = mission.get("summary") or {}

@@ -2,8 +2,9 @@
 
 MISSION is a mission JSON as ``GET /missions/{id}`` answers it: its ``request``, its ``summary``
 (the stored plan; without the flown polylines, which are recomputed from the request's zones with
-the worker's own code: a mission planned by an older version may have flown other detours) and its ``parent_id`` (a replanned mission's UAVs are airborne). The flight
-defaults are the service's settings (``FLIGHT_*`` from the environment).
+the worker's own code: a mission planned by an older version may have flown other detours) and
+its ``parent_id`` (a replanned mission's UAVs are airborne). The flight defaults are the
+service's settings (``FLIGHT_*`` from the environment).
 """
 
 from __future__ import annotations
