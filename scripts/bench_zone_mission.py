@@ -51,16 +51,22 @@ def request(targets: int, uavs: int, zones: int, vertices: int, seed: int, budge
     )
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def mission_arguments(description: str) -> argparse.ArgumentParser:
+    """The options of :func:`request` (``--targets`` ... ``--seed``), for this script and its service twin."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--targets", type=int, default=1000)
     parser.add_argument("--uavs", type=int, default=10)
     parser.add_argument("--zones", type=int, default=200)
     parser.add_argument("--vertices", type=int, default=100)
     parser.add_argument("--budget", type=float, default=10.0)
+    parser.add_argument("--seed", type=int, default=0)
+    return parser
+
+
+def main() -> None:
+    parser = mission_arguments(__doc__.splitlines()[0])
     parser.add_argument("--max-mb", type=float, default=AirspaceLimits.max_mb, help="AIRSPACE_MAX_MB")
     parser.add_argument("--share", type=float, default=AirspaceLimits.share, help="AIRSPACE_SHARE")
-    parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     body = request(args.targets, args.uavs, args.zones, args.vertices, args.seed, args.budget)
     t0 = time.perf_counter()

@@ -12,7 +12,6 @@ resident memory (``VmHWM``).
 
 from __future__ import annotations
 
-import argparse
 import os
 import signal
 import socket
@@ -24,7 +23,7 @@ from pathlib import Path
 
 import httpx
 
-from scripts.bench_zone_mission import request
+from scripts.bench_zone_mission import mission_arguments, request
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -43,14 +42,7 @@ def _peak_mib(pid: int) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--targets", type=int, default=1000)
-    parser.add_argument("--uavs", type=int, default=10)
-    parser.add_argument("--zones", type=int, default=200)
-    parser.add_argument("--vertices", type=int, default=100)
-    parser.add_argument("--budget", type=float, default=10.0)
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
+    args = mission_arguments(__doc__.splitlines()[0]).parse_args()
     body = request(args.targets, args.uavs, args.zones, args.vertices, args.seed, args.budget)
     port, tmp = _free_port(), tempfile.mkdtemp(prefix="uavplan-zones-")
     env = {**os.environ, "DATABASE_URL": f"sqlite:///{tmp}/zones.db", "MAX_TARGETS": "10000", "MAX_UAVS": "200"}
