@@ -13,10 +13,8 @@ from pathlib import Path
 
 __all__ = ["main"]
 
-#: The Chao TOP benchmark folder: $UAVPLAN_CHAO_DIR, else ../shared/benchmarks/top_chao beside the checkout.
-CHAO_DIR = Path(
-    os.environ.get("UAVPLAN_CHAO_DIR", Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "top_chao")
-)
+#: The Chao TOP benchmark folder: $UAVPLAN_CHAO_DIR, else benchmarks/top_chao of the checkout.
+CHAO_DIR = Path(os.environ.get("UAVPLAN_CHAO_DIR", Path(__file__).resolve().parents[1] / "benchmarks" / "top_chao"))
 
 
 class CliError(Exception):
@@ -500,8 +498,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=int, default=100, help="instances per size (default 100)")
     p.add_argument("--seed", type=int, default=2026, help="instance and planner seed (default 2026)")
     p.add_argument("--distribution", choices=("uniform", "clustered"), default="uniform")
-    p.add_argument("--chao", help="Chao files instead: folder, files, or set names (p4,p7) of shared/benchmarks")
-    p.add_argument("--bks", help="reference values for --chao (default shared/benchmarks/top_chao/bks.csv)")
+    p.add_argument("--chao", help="Chao files instead: folder, files, or set names (p4,p7) of benchmarks/top_chao")
+    p.add_argument("--bks", help="reference values for --chao (default benchmarks/top_chao/bks.csv)")
     p.add_argument(
         "--time-limit", type=_positive_float, default=3.0, help="seconds per run of planners without @S (default 3)"
     )

@@ -7,7 +7,7 @@ vehicles, a fixed prize weight, default solver parameters). Run it as
     python -m scripts.pyvrp_reference p4.2.j p7.3.m p5.4.v --time 3 --seed 0
 
 to print, per instance, the reference prize, our planner's prize and ``bks.csv`` (the Chao folder
-of ``uavplan bench --chao``: ``$UAVPLAN_CHAO_DIR``, else ``../shared/benchmarks/top_chao``).
+of ``uavplan bench --chao``: ``$UAVPLAN_CHAO_DIR``, else ``benchmarks/top_chao``).
 """
 
 from __future__ import annotations

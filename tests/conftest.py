@@ -12,7 +12,8 @@ from models.problem import Instance
 #: The service fixtures (SQLite and PostgreSQL apps) live in their own module.
 pytest_plugins = ["conftest_service"]
 
-CHAO_DIR = Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "top_chao"
+#: The Chao TOP benchmark set, part of the repository (benchmarks/top_chao).
+CHAO_DIR = Path(__file__).resolve().parents[1] / "benchmarks" / "top_chao"
 
 
 @pytest.fixture
@@ -36,9 +37,8 @@ def line3() -> Instance:
 
 @pytest.fixture
 def chao_dir() -> Path:
-    """The shared Chao TOP benchmark folder (skips when it is not beside the checkout)."""
-    if not CHAO_DIR.is_dir():
-        pytest.skip("shared/benchmarks/top_chao is not beside the checkout")
+    """The Chao TOP benchmark folder of the repository."""
+    assert CHAO_DIR.is_dir(), f"{CHAO_DIR} is part of the repository"
     return CHAO_DIR
 
 

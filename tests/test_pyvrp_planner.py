@@ -14,7 +14,7 @@ from models.io import read_chao
 from models.planners.pyvrp_planner import PyVRPPlanner
 from models.problem import Instance, Plan, evaluate, violations
 
-CHAO = Path("/work/shared/benchmarks/top_chao/instances")
+CHAO = Path(__file__).resolve().parents[1] / "benchmarks" / "top_chao" / "instances"
 
 
 def two_ranges() -> Instance:
