@@ -339,7 +339,8 @@ class Airspace:
             cols, lengths = _padded(sight, r, r + step, v)  # [R, W]
             if cols.shape[1]:
                 to_corner[r : r + step, :v] = (lengths[:, :, None] + corner_dist[cols]).min(1)
-        inner = out[np.ix_(outside, outside)]  # [n, n] a copy
+        straight = out[np.ix_(outside, outside)]  # [n, n] a copy: the straight lengths
+        inner = straight.copy()
         if not exact:  # far legs: through one of q's _FAR nearest corners in sight, from either end
             cols, lengths = _padded(sight, 0, n, v, nearest=_FAR)  # [n, F]
             step = max(1, _CELLS // max(1, n * cols.shape[1]))
@@ -349,8 +350,8 @@ class Airspace:
                 # [n, Q, F] -> [n, Q]: p's way to the corner, then the corner's leg to q
                 inner[:, end] = (to_corner[:, cols[end]] + lengths[None, end, :]).min(2)
             np.minimum(inner, inner.T, out=inner)
-            straight = np.hypot(*(points[outside[tested_a]] - points[outside[tested_b]]).T)
-            inner[tested_a, tested_b] = inner[tested_b, tested_a] = straight  # free until shown blocked
+            free_until_blocked = straight[tested_a, tested_b]  # tested legs: straight until shown blocked
+            inner[tested_a, tested_b] = inner[tested_b, tested_a] = free_until_blocked
             np.fill_diagonal(inner, 0.0)
         via = np.full(len(a), np.inf)  # per blocked tested pair (a < b)
         order = np.argsort(b, kind="stable")
@@ -365,16 +366,22 @@ class Airspace:
                 via[lo:hi] = (to_corner[np.ix_(a[lo:hi], cols)] + lengths[None, :]).min(1)
         inner[a, b] = inner[b, a] = via
         if not exact:
-            self._straighten_far(points[outside], inner, tested_a, tested_b, deadline)
+            self._straighten_far(points[outside], straight, inner, tested_a, tested_b, deadline)
         out[np.ix_(outside, outside)] = inner
         return out
 
     def _straighten_far(
-        self, points: np.ndarray, dist: np.ndarray, tested_a: np.ndarray, tested_b: np.ndarray, deadline: float | None
+        self,
+        points: np.ndarray,
+        straight: np.ndarray,
+        dist: np.ndarray,
+        tested_a: np.ndarray,
+        tested_b: np.ndarray,
+        deadline: float | None,
     ) -> None:
-        """Test the far legs priced more than 1 % above straight, the largest excess first, and fly
-        straight those found free (in place), until 60 % of the time left to ``deadline`` is used."""
-        straight = np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))  # [n, n]
+        """Test the far legs of ``dist`` priced more than 1 % above ``straight`` (both [n, n]), the
+        largest excess first, and fly straight those found free (in place), until 60 % of the time
+        left to ``deadline`` is used."""
         candidate = np.triu(dist > straight * (1 + 1e-2), 1)
         candidate[tested_a, tested_b] = False
         a, b = np.nonzero(candidate)

@@ -6,27 +6,18 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Iterator
 
 import httpx
 import pytest
 from conftest_service import make_settings
 from service_jobs import sessions_fixture, submit  # noqa: F401 -- a fixture
 from sqlalchemy import select, update
-from test_service_webhooks import SECRET, Receiver
+from test_service_webhooks import SECRET, Receiver, receiver_fixture  # noqa: F401 -- a fixture
 
 from app import crud
 from app.callbacks import deliver_due
 from app.tables import WebhookDelivery
 from app.webhooks import SIGNATURE_HEADER, TIMESTAMP_HEADER, verify
-
-
-@pytest.fixture
-def receiver() -> Iterator[Receiver]:
-    found = Receiver()
-    yield found
-    found.server.shutdown()
-    found.server.server_close()
 
 
 def hook_settings(url: str, tmp_path, **changes):

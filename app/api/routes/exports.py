@@ -21,7 +21,7 @@ from ...export import FORMATS, ExportFormat, FlightDefaults, FlightError, NoRout
 from ...schemas import Message
 from ...share_tokens import check_share_token
 from ..deps import BearerDep, SessionDep, SettingsDep, require_client
-from .missions import _NOT_FOUND, COMMON, MissionId
+from .missions import _NOT_FOUND, COMMON, MissionId, done_mission
 
 router = APIRouter(tags=["exports"])
 
@@ -44,13 +44,7 @@ def _done_mission(request: Request, session, mission_id: str, credentials, token
     """(mission, request, result) of a done mission the caller may read; 404 / 409 otherwise."""
     shared = token is not None and check_share_token(token, mission_id, request.app.state.share_secret, now=time.time())
     client = crud.ANYONE if shared else require_client(request, credentials)
-    found = crud.get_mission(session, mission_id, client)
-    if found is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, _NOT_FOUND)
-    mission, result = found
-    if result is None:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"Mission is {mission.status}, not done")
-    return mission, crud.mission_request(mission), result
+    return done_mission(session, mission_id, client)
 
 
 def _file(text: str, fmt: str, filename: str) -> Response:

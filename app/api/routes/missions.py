@@ -262,13 +262,19 @@ def read_routes(mission_id: MissionId, session: SessionDep, client: ClientDep) -
     return Response(json.dumps(collection), media_type=GEOJSON_MEDIA_TYPE)
 
 
-def finished_geojson(session, mission_id: str, client: object) -> tuple:
-    """(mission, its FeatureCollection) of a done mission of ``client``; 404 when there is none, 409
-    while it is unfinished (or failed)."""
+def done_mission(session, mission_id: str, client: object) -> tuple:
+    """(mission, its request, its result) of a done mission of ``client``; 404 when there is none,
+    409 while it is unfinished (or failed)."""
     found = crud.get_mission(session, mission_id, client)
     if found is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, _NOT_FOUND)
     mission, result = found
     if result is None:
         raise HTTPException(status.HTTP_409_CONFLICT, f"Mission is {mission.status}, not done")
-    return mission, routes_geojson(crud.mission_request(mission), result)
+    return mission, crud.mission_request(mission), result
+
+
+def finished_geojson(session, mission_id: str, client: object) -> tuple:
+    """(mission, its FeatureCollection) of a done mission of ``client`` (:func:`done_mission`)."""
+    mission, body, result = done_mission(session, mission_id, client)
+    return mission, routes_geojson(body, result)
