@@ -193,17 +193,25 @@ def factorial_table(records: Iterable, pairs: Sequence[tuple[str, str]] = ()) ->
 
 
 # -- Chao TOP benchmark ------------------------------------------------------------
-def _chao_summary(set_name: str, planner: str, runs: list[dict]) -> dict:
+def _gap_summary(runs: list[dict]) -> dict:
+    """The mean and largest finite ``gap_pct`` of ``runs`` (NaN when none is finite) and how many
+    runs matched their reference (gap <= ``TOLERANCE``): the gap columns of every summary row."""
     gaps = np.array([row["gap_pct"] for row in runs], dtype=float)
     gaps = gaps[np.isfinite(gaps)]
+    return {
+        "mean_gap_pct": float(gaps.mean()) if gaps.size else math.nan,
+        "max_gap_pct": float(gaps.max()) if gaps.size else math.nan,
+        "matched": int((gaps <= TOLERANCE).sum()),
+    }
+
+
+def _chao_summary(set_name: str, planner: str, runs: list[dict]) -> dict:
     return {
         "row": "summary",
         "set": set_name,
         "planner": planner,
         "instances": len(runs),
-        "mean_gap_pct": float(gaps.mean()) if gaps.size else math.nan,
-        "max_gap_pct": float(gaps.max()) if gaps.size else math.nan,
-        "matched": int((gaps <= TOLERANCE).sum()),
+        **_gap_summary(runs),
         "feasible": sum(bool(row["feasible"]) for row in runs),
         "time_s": float(np.mean([row["wall_s"] for row in runs])),
     }
@@ -361,8 +369,6 @@ def toptw_table(runs: Iterable, reference: Mapping[tuple[str, int], float]) -> t
             ]
             if not group:
                 continue
-            gaps = np.array([row["gap_pct"] for row in group], dtype=float)
-            gaps = gaps[np.isfinite(gaps)]
             summary.append(
                 {
                     "row": "summary",
@@ -370,9 +376,7 @@ def toptw_table(runs: Iterable, reference: Mapping[tuple[str, int], float]) -> t
                     "uavs": m,
                     "planner": planner,
                     "instances": len(group),
-                    "mean_gap_pct": float(gaps.mean()) if gaps.size else math.nan,
-                    "max_gap_pct": float(gaps.max()) if gaps.size else math.nan,
-                    "matched": int((gaps <= TOLERANCE).sum()),
+                    **_gap_summary(group),
                     "best_of_run": sum(row["prize"] >= top[(row["instance"], m)] - TOLERANCE for row in group),
                     "mean_prize": float(np.mean([row["prize"] for row in group])),
                     "retimed_bad": sum(row["retimed"] > 0 for row in group),
