@@ -40,40 +40,47 @@ AREA = (8.40, 47.28, 0.265, 0.18)
 
 def allocator_mission(seed: int, index: int, planner: str | None = None, budget_s: float = 2.0) -> dict:
     """Mission ``index`` of the allocator's shifted distribution as a POST /plan body (module docstring)."""
-    from models.generate import GeneratorConfig
-
-    rng = np.random.default_rng([seed, index])
-    config = GeneratorConfig(
-        distribution="clustered",
-        num_targets=int(rng.integers(120, 221)),
-        num_uavs=int(rng.integers(5, 9)),
-        depot=(0.02, float(rng.uniform(0.2, 0.8))),
-        num_clusters=int(rng.integers(4, 9)),
-        cluster_std=0.06,
-        demand=(0.05, 0.15),
-        prize=(0.2, 2.0),
-        capacity=(0.6, 3.0),
-        range=(1.4, 2.4),
-    )
-    return _body(config, rng, planner, budget_s)
+    return _shifted_mission(seed, index, planner, budget_s, targets=(120, 221), uavs=(5, 9), clusters=(4, 9),
+                            cluster_std=0.06, demand=(0.05, 0.15), capacity=(0.6, 3.0), range_=(1.4, 2.4))  # fmt: skip
 
 
 def operator_mission(seed: int, index: int, planner: str | None = None, budget_s: float = 2.0) -> dict:
     """Mission ``index`` of the operator's distribution as a POST /plan body (see the module docstring)."""
+    return _shifted_mission(seed, index, planner, budget_s, targets=(300, 451), uavs=(2, 5), clusters=(3, 7),
+                            cluster_std=0.05, demand=(0.02, 0.06), capacity=(3.0, 5.0), range_=(2.0, 3.0))  # fmt: skip
+
+
+def _shifted_mission(
+    seed: int,
+    index: int,
+    planner: str | None,
+    budget_s: float,
+    *,
+    targets: tuple[int, int],
+    uavs: tuple[int, int],
+    clusters: tuple[int, int],
+    cluster_std: float,
+    demand: tuple[float, float],
+    capacity: tuple[float, float],
+    range_: tuple[float, float],
+) -> dict:
+    """Mission ``index`` of a clustered distribution with the depot at the west edge, drawn from
+    ``default_rng([seed, index])``: the counts of targets, UAVs and clusters uniform in the half-open
+    integer ranges ``targets``, ``uavs`` and ``clusters``, prizes in (0.2, 2.0)."""
     from models.generate import GeneratorConfig
 
     rng = np.random.default_rng([seed, index])
     config = GeneratorConfig(
         distribution="clustered",
-        num_targets=int(rng.integers(300, 451)),
-        num_uavs=int(rng.integers(2, 5)),
+        num_targets=int(rng.integers(*targets)),
+        num_uavs=int(rng.integers(*uavs)),
         depot=(0.02, float(rng.uniform(0.2, 0.8))),
-        num_clusters=int(rng.integers(3, 7)),
-        cluster_std=0.05,
-        demand=(0.02, 0.06),
+        num_clusters=int(rng.integers(*clusters)),
+        cluster_std=cluster_std,
+        demand=demand,
         prize=(0.2, 2.0),
-        capacity=(3.0, 5.0),
-        range=(2.0, 3.0),
+        capacity=capacity,
+        range=range_,
     )
     return _body(config, rng, planner, budget_s)
 
