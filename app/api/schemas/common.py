@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from datetime import UTC, datetime
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     AfterValidator,
@@ -44,6 +44,7 @@ __all__ = [
     "Timestamp",
     "epoch_time",
     "no_nul",
+    "omittable",
     "rfc3339",
     "unicode_json",
 ]
@@ -175,6 +176,29 @@ def _unset(value: object) -> bool:
     """Whether a field is left out of the JSON: an optional field of time (or a zone's path) not given,
     so that a request or result without them serialises (and hashes) as before they existed."""
     return value is None
+
+
+def omittable(
+    description: str | None = None,
+    *,
+    gt: float | None = None,
+    le: float | None = None,
+    min_length: int | None = None,
+    max_length: int | None = None,
+) -> Any:
+    """An optional field (default None) that is left out of the JSON when not given (:func:`_unset`):
+    the time fields of a request and a result, added after their first stored JSON. ``gt``, ``le``,
+    ``min_length`` and ``max_length`` bound it as in :func:`pydantic.Field` (None: no bound). Typed
+    ``Any`` as :func:`pydantic.Field` is, so that the field keeps its own annotation."""
+    return Field(
+        default=None,
+        exclude_if=_unset,
+        description=description,
+        gt=gt,
+        le=le,
+        min_length=min_length,
+        max_length=max_length,
+    )
 
 
 def _lone_surrogate(text: str) -> int | None:

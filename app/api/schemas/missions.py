@@ -34,7 +34,7 @@ from app.api.schemas.common import (
     MIN_TIME_BUDGET_S,
     RequestTime,
     Text,
-    _unset,
+    omittable,
     unicode_json,
 )
 
@@ -79,35 +79,27 @@ class Target(LonLat):
         description="Seconds to hover over the target (a drop): on a timed mission the plan counts it (it delays "
         "the later stops and counts against the endurance); the flight exports hold it (a NAV_LOITER_TIME).",
     )
-    earliest: RequestTime | None = Field(
-        default=None,
-        exclude_if=_unset,
-        description="Service starts no earlier (RFC 3339): a UAV arriving before waits, airborne. Before "
-        "start_time: open from the start. Within MAX_MISSION_DAYS (7) of start_time.",
+    earliest: RequestTime | None = omittable(
+        "Service starts no earlier (RFC 3339): a UAV arriving before waits, airborne. Before "
+        "start_time: open from the start. Within MAX_MISSION_DAYS (7) of start_time."
     )
-    latest: RequestTime | None = Field(
-        default=None,
-        exclude_if=_unset,
-        description="Service starts no later (RFC 3339); not before earliest, nor before start_time; within "
-        "MAX_MISSION_DAYS of it. A target no UAV can reach in time is unserved (too_late).",
+    latest: RequestTime | None = omittable(
+        "Service starts no later (RFC 3339); not before earliest, nor before start_time; within "
+        "MAX_MISSION_DAYS of it. A target no UAV can reach in time is unserved (too_late)."
     )
-    value_half_life_min: float | None = Field(
-        default=None,
-        exclude_if=_unset,
+    value_half_life_min: float | None = omittable(
+        "The prize halves every this many minutes after start_time: the plan collects "
+        "prize x 0.5 ** (t / h), t the start of service.",
         gt=0,
         le=MAX_MISSION_MIN,
-        description="The prize halves every this many minutes after start_time: the plan collects "
-        "prize x 0.5 ** (t / h), t the start of service.",
     )
-    value_curve: list[CurvePoint] | None = Field(
-        default=None,
-        exclude_if=_unset,
-        min_length=1,
-        max_length=MAX_CURVE_POINTS,
-        description="[[minutes after start_time, fraction of the prize], ...]: minutes >= 0 and increasing, "
+    value_curve: list[CurvePoint] | None = omittable(
+        "[[minutes after start_time, fraction of the prize], ...]: minutes >= 0 and increasing, "
         "fractions in [0, 1] and non-increasing, linear between points, flat outside them (e.g. avalanche "
         "survival: [[0, 1], [15, 0.92], [18, 0.9], [35, 0.3], [90, 0.27], [130, 0.03]]). Not with "
         "value_half_life_min.",
+        min_length=1,
+        max_length=MAX_CURVE_POINTS,
     )
 
     @field_validator("latest")
@@ -192,23 +184,17 @@ class UAVIn(BaseModel):
         description="Cruise airspeed, km/h: on a timed mission every leg is timed with it (over the ground, in the "
         "wind), and required there (a 422 without it); the flight exports command it (a DO_CHANGE_SPEED).",
     )
-    endurance_min: float | None = Field(
-        default=None,
-        exclude_if=_unset,
+    endurance_min: float | None = omittable(
+        "Longest airborne time, minutes, take-off to landing, hovering and waiting included (beside "
+        "range_km); makes the mission timed.",
         gt=0,
         le=MAX_MISSION_MIN,
-        description="Longest airborne time, minutes, take-off to landing, hovering and waiting included (beside "
-        "range_km); makes the mission timed.",
     )
-    ready_at: RequestTime | None = Field(
-        default=None,
-        exclude_if=_unset,
-        description="Earliest take-off (RFC 3339), not before start_time; default start_time (a replan sets its now).",
+    ready_at: RequestTime | None = omittable(
+        "Earliest take-off (RFC 3339), not before start_time; default start_time (a replan sets its now)."
     )
-    land_by: RequestTime | None = Field(
-        default=None,
-        exclude_if=_unset,
-        description="Latest landing (RFC 3339): nightfall, the base closing; a replan sets now + the endurance left.",
+    land_by: RequestTime | None = omittable(
+        "Latest landing (RFC 3339): nightfall, the base closing; a replan sets now + the endurance left."
     )
     flight: FlightSettings | None = Field(default=None, description="This UAV's flight settings over the mission's.")
 
@@ -306,17 +292,13 @@ class MissionCreate(BaseModel):
         max_length=2000,
         description="Where the finished mission is POSTed (signed; host on WEBHOOK_ALLOWED_HOSTS).",
     )
-    start_time: RequestTime | None = Field(
-        default=None,
-        exclude_if=_unset,
-        description="The mission's clock (RFC 3339): windows, value curves and half-lives count from it. Default: "
+    start_time: RequestTime | None = omittable(
+        "The mission's clock (RFC 3339): windows, value curves and half-lives count from it. Default: "
         "when the mission is accepted (its created_at). Giving it, wind or any time field of a UAV "
         "(endurance_min, ready_at, land_by) or a target (earliest, latest, value_half_life_min, value_curve) "
-        "makes the mission timed: every UAV needs speed_kmh, and the result carries ETAs.",
+        "makes the mission timed: every UAV needs speed_kmh, and the result carries ETAs."
     )
-    wind: Wind | None = Field(
-        default=None, exclude_if=_unset, description="A constant wind; every UAV's speed_kmh must exceed its speed."
-    )
+    wind: Wind | None = omittable("A constant wind; every UAV's speed_kmh must exceed its speed.")
 
     @property
     def timed(self) -> bool:

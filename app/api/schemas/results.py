@@ -11,7 +11,7 @@ from pydantic import (
     Field,
 )
 
-from app.api.schemas.common import _STRICT, FilterTime, Name, Status, Timestamp, _unset
+from app.api.schemas.common import _STRICT, FilterTime, Name, Status, Timestamp, omittable
 from app.api.schemas.missions import MissionCreate
 
 __all__ = [
@@ -50,25 +50,11 @@ class UAVSummary(BaseModel):
     distance_km: float = Field(description="Geodesic route length, km.")
     range_km: float
     prize: float
-    takeoff: Timestamp | None = Field(
-        default=None,
-        exclude_if=_unset,
-        description="Timed missions: take-off (RFC 3339; an empty route: its ready time).",
-    )
-    landing: Timestamp | None = Field(
-        default=None, exclude_if=_unset, description="Timed missions: landing (RFC 3339)."
-    )
-    airborne_min: float | None = Field(
-        default=None,
-        exclude_if=_unset,
-        description="Timed missions: minutes from take-off to landing, waiting included.",
-    )
-    value: float | None = Field(
-        default=None, exclude_if=_unset, description="Timed missions: the decayed prize its stops collect."
-    )
-    stops: list[StopResult] | None = Field(
-        default=None, exclude_if=_unset, description="Timed missions: each stop's ETA and value."
-    )
+    takeoff: Timestamp | None = omittable("Timed missions: take-off (RFC 3339; an empty route: its ready time).")
+    landing: Timestamp | None = omittable("Timed missions: landing (RFC 3339).")
+    airborne_min: float | None = omittable("Timed missions: minutes from take-off to landing, waiting included.")
+    value: float | None = omittable("Timed missions: the decayed prize its stops collect.")
+    stops: list[StopResult] | None = omittable("Timed missions: each stop's ETA and value.")
 
 
 #: Why a target is unserved: inside a no-fly zone, heavier than every capacity, out of every UAV's
@@ -108,22 +94,16 @@ class MissionSummary(BaseModel):
         default_factory=dict, description="Every version the planner used, by kind (allocator, router)."
     )
     timings: dict[str, float]
-    start_time: Timestamp | None = Field(
-        default=None,
-        exclude_if=_unset,
-        description="Timed missions: the clock the ETAs, windows and values count from (RFC 3339).",
+    start_time: Timestamp | None = omittable(
+        "Timed missions: the clock the ETAs, windows and values count from (RFC 3339)."
     )
-    value: float | None = Field(
-        default=None,
-        exclude_if=_unset,
-        description="Timed missions: the decayed prize collected (sum of prize x value curve at the start of "
-        "service), the first term of the objective there.",
+    value: float | None = omittable(
+        "Timed missions: the decayed prize collected (sum of prize x value curve at the start of "
+        "service), the first term of the objective there."
     )
-    time_repaired: bool | None = Field(
-        default=None,
-        exclude_if=_unset,
-        description="Timed missions: true when the planner plans without time (PlannerSpec.honours_time false) "
-        "and its routes were repaired by the timing rule (targets a window or the endurance cannot keep dropped).",
+    time_repaired: bool | None = omittable(
+        "Timed missions: true when the planner plans without time (PlannerSpec.honours_time false) "
+        "and its routes were repaired by the timing rule (targets a window or the endurance cannot keep dropped)."
     )
 
 
@@ -132,7 +112,7 @@ class UAVResult(UAVSummary):
     pairs; None without zones or for an empty route), which only the GeoJSON shows."""
 
     model_config = ConfigDict(frozen=True)
-    path: list[tuple[float, float]] | None = Field(default=None, exclude_if=_unset)  # None: no key, as before zones
+    path: list[tuple[float, float]] | None = omittable()  # None: no key, as before zones
 
 
 class MissionResult(MissionSummary):
