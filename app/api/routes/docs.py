@@ -28,6 +28,10 @@ CSP = (
 )
 
 
+#: Both pages' favicon (Swagger UI's), under the root path.
+_FAVICON = "/static/swagger-ui/favicon-32x32.png"
+
+
 def _offline(page: HTMLResponse) -> HTMLResponse:
     page.headers["Content-Security-Policy"] = CSP
     return page
@@ -37,16 +41,26 @@ def _prefix(request: Request) -> str:
     return request.scope.get("root_path", "").rstrip("/")
 
 
+def _schema_url(request: Request) -> str:
+    """The service's OpenAPI schema, under the root path, which both pages show."""
+    return _prefix(request) + (request.app.openapi_url or "/openapi.json")
+
+
+def _title(request: Request, viewer: str) -> str:
+    """A page's title: the service's, then the viewer's name."""
+    return f"{request.app.title} - {viewer}"
+
+
 @router.get("/docs")
 def swagger_ui(request: Request) -> HTMLResponse:
     """Swagger UI on the service's OpenAPI schema."""
     root = _prefix(request)
     page = get_swagger_ui_html(
-        openapi_url=root + (request.app.openapi_url or "/openapi.json"),
-        title=f"{request.app.title} - Swagger UI",
+        openapi_url=_schema_url(request),
+        title=_title(request, "Swagger UI"),
         swagger_js_url=f"{root}/static/swagger-ui/swagger-ui-bundle.js",
         swagger_css_url=f"{root}/static/swagger-ui/swagger-ui.css",
-        swagger_favicon_url=f"{root}/static/swagger-ui/favicon-32x32.png",
+        swagger_favicon_url=root + _FAVICON,
         oauth2_redirect_url=root + OAUTH2_REDIRECT,
         swagger_ui_parameters={"validatorUrl": None},  # no badge fetched from validator.swagger.io
     )
@@ -64,10 +78,10 @@ def redoc(request: Request) -> HTMLResponse:
     """ReDoc on the service's OpenAPI schema (system fonts: no web fonts fetched)."""
     root = _prefix(request)
     page = get_redoc_html(
-        openapi_url=root + (request.app.openapi_url or "/openapi.json"),
-        title=f"{request.app.title} - ReDoc",
+        openapi_url=_schema_url(request),
+        title=_title(request, "ReDoc"),
         redoc_js_url=f"{root}/static/redoc/redoc.standalone.js",
-        redoc_favicon_url=f"{root}/static/swagger-ui/favicon-32x32.png",
+        redoc_favicon_url=root + _FAVICON,
         with_google_fonts=False,
     )
     return _offline(page)
