@@ -10,10 +10,12 @@ missions start with a waypoint there, not a take-off.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Annotated
 from urllib.parse import quote
 
 from fastapi import APIRouter, HTTPException, Path, Request, Response, status
+from fastapi.types import DecoratedCallable
 
 from app.api.deps import MissionReader, ReaderDep, SessionDep, SettingsDep
 from app.api.routes.missions import _NOT_FOUND, COMMON, MissionId, done_mission
@@ -36,13 +38,19 @@ __all__ = ["download_links", "router"]
 UAVId = Annotated[str, Path(min_length=1, max_length=64, description="The UAV's id in the mission.")]
 
 
-def _answers(media_type: str, what: str) -> dict:
-    return {
-        200: {"content": {media_type: {}}, "description": what},
-        404: {"model": Message, "description": f"{_NOT_FOUND} (or the UAV is not in it)"},
-        409: {"model": Message, "description": "Mission not finished, or the UAV flies no route"},
-        **COMMON,
-    }
+def _download(path: str, fmt: ExportFormat, what: str) -> Callable[[DecoratedCallable], DecoratedCallable]:
+    """The GET route of one export: at ``path``, a file of ``fmt`` (its media type) described as
+    ``what``, with the 404 and 409 answers every export shares."""
+    return router.get(
+        path,
+        response_class=Response,
+        responses={
+            200: {"content": {FORMATS[fmt].media_type: {}}, "description": what},
+            404: {"model": Message, "description": f"{_NOT_FOUND} (or the UAV is not in it)"},
+            409: {"model": Message, "description": "Mission not finished, or the UAV flies no route"},
+            **COMMON,
+        },
+    )
 
 
 def _file(text: str, fmt: str, filename: str) -> Response:
@@ -78,10 +86,8 @@ def _export_file(
     return _file(text, fmt, f"{mission.id}-{stem}{FORMATS[fmt].suffix}")
 
 
-@router.get(
-    "/missions/{mission_id}/uavs/{uav_id}/mission.plan",
-    response_class=Response,
-    responses=_answers(FORMATS["plan"].media_type, "The UAV's QGroundControl plan (JSON, fileType Plan)"),
+@_download(
+    "/missions/{mission_id}/uavs/{uav_id}/mission.plan", "plan", "The UAV's QGroundControl plan (JSON, fileType Plan)"
 )
 def read_uav_plan(
     mission_id: MissionId, uav_id: UAVId, reader: ReaderDep, session: SessionDep, settings: SettingsDep
@@ -91,10 +97,10 @@ def read_uav_plan(
     return _export_file(reader, session, settings, mission_id, "plan", uav_id)
 
 
-@router.get(
+@_download(
     "/missions/{mission_id}/uavs/{uav_id}/mission.waypoints",
-    response_class=Response,
-    responses=_answers(FORMATS["waypoints"].media_type, "The UAV's mission as a QGC WPL 110 text file"),
+    "waypoints",
+    "The UAV's mission as a QGC WPL 110 text file",
 )
 def read_uav_waypoints(
     mission_id: MissionId, uav_id: UAVId, reader: ReaderDep, session: SessionDep, settings: SettingsDep
@@ -103,22 +109,14 @@ def read_uav_waypoints(
     return _export_file(reader, session, settings, mission_id, "waypoints", uav_id)
 
 
-@router.get(
-    "/missions/{mission_id}/routes.kml",
-    response_class=Response,
-    responses=_answers(FORMATS["kml"].media_type, "KML 2.2: a folder per UAV, the zones, the unserved targets"),
-)
+@_download("/missions/{mission_id}/routes.kml", "kml", "KML 2.2: a folder per UAV, the zones, the unserved targets")
 def read_routes_kml(mission_id: MissionId, reader: ReaderDep, session: SessionDep, settings: SettingsDep) -> Response:
     """Each UAV's route (at its cruise altitude) and numbered stops, the no-fly zones as polygons, and
     the unserved targets apart."""
     return _export_file(reader, session, settings, mission_id, "kml")
 
 
-@router.get(
-    "/missions/{mission_id}/routes.gpx",
-    response_class=Response,
-    responses=_answers(FORMATS["gpx"].media_type, "GPX 1.1: a route per UAV that flies"),
-)
+@_download("/missions/{mission_id}/routes.gpx", "gpx", "GPX 1.1: a route per UAV that flies")
 def read_routes_gpx(mission_id: MissionId, reader: ReaderDep, session: SessionDep, settings: SettingsDep) -> Response:
     """A ``<rte>`` per UAV that flies: its start, detour vertices, targets and end base."""
     return _export_file(reader, session, settings, mission_id, "gpx")
