@@ -10,11 +10,11 @@ from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session, aliased
 
 from app.api.schemas import MissionCreate, MissionResult
-from app.db.crud.common import rowcount
+from app.db.crud.common import claim_first, rowcount
 from app.db.crud.missions import mission_request
 from app.db.crud.models import active_model
 from app.db.crud.webhooks import webhook_due
-from app.db.orm import Job, Mission, ModelVersion, PlanResult, TrainingRun, WorkerBeat, new_id
+from app.db.orm import Job, Mission, ModelVersion, PlanResult, TrainingRun, WorkerBeat
 
 __all__ = [
     "TRAINING_OWNER",
@@ -95,33 +95,19 @@ def claim_job(
     if max_work is not None:
         query = query.where(Job.kind == "plan", Job.work <= max_work)
     query = query.order_by(func.coalesce(served, 0.0), Job.created_at, Job.id)
-    try:
-        row = session.execute(query.limit(1).with_for_update(skip_locked=True, of=Job)).first()
-        if row is None:
-            session.rollback()
-            return None
-        token = new_id()
-        result = session.execute(
-            update(Job)
-            .where(Job.id == row.id, _claimable(now, max_lost))
-            .values(
-                status="running",
-                worker=worker,
-                claim_token=token,
-                lease_until=now + lease_s,
-                heartbeat_at=now,
-                claimed_at=now,
-                deadline_at=None,
-                attempts=Job.attempts + 1,
-            )
-        )
-        if rowcount(result) != 1:
-            session.rollback()
-            return None
-        session.commit()
-    except OperationalError:  # SQLite: another writer got there first; try again later
-        session.rollback()
+    values = {
+        "status": "running",
+        "worker": worker,
+        "lease_until": now + lease_s,
+        "heartbeat_at": now,
+        "claimed_at": now,
+        "deadline_at": None,
+        "attempts": Job.attempts + 1,
+    }
+    claimed = claim_first(session, query, Job, _claimable(now, max_lost), values)
+    if claimed is None:
         return None
+    row, token = claimed
     return Claim(row.id, token, row.kind, row.attempts + 1)
 
 

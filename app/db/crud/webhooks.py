@@ -8,12 +8,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import and_, or_, select, update
-from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
 from app.api.schemas import rfc3339
-from app.db.crud.common import rowcount
-from app.db.orm import Mission, WebhookDelivery, new_id
+from app.db.crud.common import claim_first, rowcount
+from app.db.orm import Mission, WebhookDelivery
 
 __all__ = ["CallbackState", "DeliveryClaim", "claim_delivery", "record_delivery"]
 
@@ -100,36 +99,29 @@ def _due(now: float):
 def claim_delivery(session: Session, lease_s: float, now: float | None = None) -> DeliveryClaim | None:
     """Claim the webhook try due longest for ``lease_s`` seconds, counting it (``attempts`` + 1), or None.
 
-    As :func:`claim_job`: ``SELECT ... FOR UPDATE SKIP LOCKED`` then an ``UPDATE ... WHERE`` on the
-    same state; a try whose worker died is due again once its lease has run out, so a receiver may
-    get a delivery more than once (at least once). ``now`` (epoch seconds) is for tests.
+    As :func:`claim_job` (both by :func:`~app.db.crud.common.claim_first`): ``SELECT ... FOR UPDATE
+    SKIP LOCKED`` then an ``UPDATE ... WHERE`` on the same state; a try whose worker died is due again
+    once its lease has run out, so a receiver may get a delivery more than once (at least once).
+    ``now`` (epoch seconds) is for tests.
     """
     now = time.time() if now is None else now
-    try:
-        row = session.execute(
-            select(WebhookDelivery.id, WebhookDelivery.mission_id, WebhookDelivery.url, WebhookDelivery.attempts)
-            .where(_due(now))
-            .order_by(WebhookDelivery.next_at, WebhookDelivery.id)
-            .limit(1)
-            .with_for_update(skip_locked=True)
-        ).first()
-        if row is None:
-            session.rollback()
-            return None
-        token = new_id()
-        result = session.execute(
-            update(WebhookDelivery)
-            .where(WebhookDelivery.id == row.id, _due(now))
-            .values(claim_token=token, lease_until=now + lease_s, attempts=WebhookDelivery.attempts + 1)
-        )
-        if rowcount(result) != 1:
-            session.rollback()
-            return None
-        _mirror_delivery(session, row.id)
-        session.commit()
-    except OperationalError:  # SQLite: another writer got there first; try again later
-        session.rollback()
+    due = (
+        select(WebhookDelivery.id, WebhookDelivery.mission_id, WebhookDelivery.url, WebhookDelivery.attempts)
+        .where(_due(now))
+        .order_by(WebhookDelivery.next_at, WebhookDelivery.id)
+    )
+    values = {"lease_until": now + lease_s, "attempts": WebhookDelivery.attempts + 1}
+    claimed = claim_first(
+        session,
+        due,
+        WebhookDelivery,
+        _due(now),
+        values,
+        then=lambda delivery_id: _mirror_delivery(session, delivery_id),
+    )
+    if claimed is None:
         return None
+    row, token = claimed
     return DeliveryClaim(row.id, row.mission_id, row.url, token, row.attempts + 1)
 
 
