@@ -155,74 +155,42 @@ def _with(change):
     return body
 
 
+def _set(*path: str | int, value: object, reason: str) -> tuple:
+    """A defect that sets the field at ``path`` (keys and list indices into the body) to ``value``:
+    a 422 naming that field (``["body", *path]``) with ``reason`` in its message."""
+    *inside, name = path
+
+    def change(body: dict) -> None:
+        item = body
+        for key in inside:
+            item = item[key]
+        item[name] = value
+
+    return change, ["body", *path], reason
+
+
 BAD_INPUTS = {
-    "latitude_over_90": (
-        lambda b: b["targets"][0].update(lat=91.0),
-        ["body", "targets", 0, "lat"],
-        "less than or equal to 90",
+    "latitude_over_90": _set("targets", 0, "lat", value=91.0, reason="less than or equal to 90"),
+    "longitude_under_minus_180": _set("depot", "lon", value=-180.5, reason="greater than or equal to -180"),
+    "nan_prize": _set("targets", 1, "prize", value=math.nan, reason="finite number"),
+    "negative_demand": _set("targets", 2, "demand", value=-1.0, reason="greater than or equal to 0"),
+    "infinite_range": _set("fleet", 0, "range_km", value=math.inf, reason="finite number"),
+    "zero_capacity": _set("fleet", 0, "capacity", value=0, reason="greater than or equal to 0.001"),
+    "capacity_over_a_million": _set("fleet", 0, "capacity", value=1e17, reason="less than or equal to 1000000"),
+    "capacity_as_string": _set("fleet", 0, "capacity", value="10", reason="valid number"),
+    "capacity_as_boolean": _set("fleet", 0, "capacity", value=True, reason="valid number"),
+    "range_over_the_earths_circumference": _set(
+        "fleet", 0, "range_km", value=1e308, reason="less than or equal to 40075.017"
     ),
-    "longitude_under_minus_180": (
-        lambda b: b["depot"].update(lon=-180.5),
-        ["body", "depot", "lon"],
-        "greater than or equal to -180",
-    ),
-    "nan_prize": (lambda b: b["targets"][1].update(prize=math.nan), ["body", "targets", 1, "prize"], "finite number"),
-    "negative_demand": (
-        lambda b: b["targets"][2].update(demand=-1.0),
-        ["body", "targets", 2, "demand"],
-        "greater than or equal to 0",
-    ),
-    "infinite_range": (
-        lambda b: b["fleet"][0].update(range_km=math.inf),
-        ["body", "fleet", 0, "range_km"],
-        "finite number",
-    ),
-    "zero_capacity": (
-        lambda b: b["fleet"][0].update(capacity=0),
-        ["body", "fleet", 0, "capacity"],
-        "greater than or equal to 0.001",
-    ),
-    "capacity_over_a_million": (
-        lambda b: b["fleet"][0].update(capacity=1e17),
-        ["body", "fleet", 0, "capacity"],
-        "less than or equal to 1000000",
-    ),
-    "capacity_as_string": (
-        lambda b: b["fleet"][0].update(capacity="10"),
-        ["body", "fleet", 0, "capacity"],
-        "valid number",
-    ),
-    "capacity_as_boolean": (
-        lambda b: b["fleet"][0].update(capacity=True),
-        ["body", "fleet", 0, "capacity"],
-        "valid number",
-    ),
-    "range_over_the_earths_circumference": (
-        lambda b: b["fleet"][0].update(range_km=1e308),
-        ["body", "fleet", 0, "range_km"],
-        "less than or equal to 40075.017",
-    ),
-    "prize_over_a_million": (
-        lambda b: b["targets"][0].update(prize=1e308),
-        ["body", "targets", 0, "prize"],
-        "less than or equal to 1000000",
-    ),
-    "demand_over_a_million": (
-        lambda b: b["targets"][0].update(demand=1e16),
-        ["body", "targets", 0, "demand"],
-        "less than or equal to 1000000",
-    ),
-    "id_as_number": (lambda b: b["targets"][0].update(id=7), ["body", "targets", 0, "id"], "valid string"),
-    "subnormal_budget": (
-        lambda b: b.update(time_budget_s=5e-324),
-        ["body", "time_budget_s"],
-        "greater than or equal to 0.1",
-    ),
+    "prize_over_a_million": _set("targets", 0, "prize", value=1e308, reason="less than or equal to 1000000"),
+    "demand_over_a_million": _set("targets", 0, "demand", value=1e16, reason="less than or equal to 1000000"),
+    "id_as_number": _set("targets", 0, "id", value=7, reason="valid string"),
+    "subnormal_budget": _set("time_budget_s", value=5e-324, reason="greater than or equal to 0.1"),
     "duplicate_target_id": (lambda b: b["targets"][1].update(id="T0"), ["body", "targets"], "duplicate target id 'T0'"),
     "duplicate_uav_id": (lambda b: b["fleet"][1].update(id="UAV-1"), ["body", "fleet"], "duplicate UAV id 'UAV-1'"),
-    "empty_fleet": (lambda b: b.update(fleet=[]), ["body", "fleet"], "at least 1 item"),
-    "zero_budget": (lambda b: b.update(time_budget_s=0), ["body", "time_budget_s"], "greater than or equal to 0.1"),
-    "budget_over_limit": (lambda b: b.update(time_budget_s=31), ["body", "time_budget_s"], "at most 30 s is allowed"),
+    "empty_fleet": _set("fleet", value=[], reason="at least 1 item"),
+    "zero_budget": _set("time_budget_s", value=0, reason="greater than or equal to 0.1"),
+    "budget_over_limit": _set("time_budget_s", value=31, reason="at most 30 s is allowed"),
     "too_many_targets": (
         lambda b: b.update(targets=[{**b["targets"][0], "id": f"X{i}"} for i in range(401)]),
         ["body", "targets"],
@@ -233,18 +201,10 @@ BAD_INPUTS = {
         ["body", "fleet"],
         "at most 10 UAVs are allowed, got 11",
     ),
-    "unknown_planner": (lambda b: b.update(planner="magic"), ["body", "planner"], "unknown planner 'magic'"),
-    "ablation_planner": (
-        lambda b: b.update(planner="mcts+trans-nova"),
-        ["body", "planner"],
-        "unknown planner 'mcts+trans-nova'",
-    ),
-    "reference_planner": (
-        lambda b: b.update(planner="insertion+trans"),
-        ["body", "planner"],
-        "unknown planner 'insertion+trans'",
-    ),
-    "unknown_field": (lambda b: b.update(colour="red"), ["body", "colour"], "Extra inputs are not permitted"),
+    "unknown_planner": _set("planner", value="magic", reason="unknown planner 'magic'"),
+    "ablation_planner": _set("planner", value="mcts+trans-nova", reason="unknown planner 'mcts+trans-nova'"),
+    "reference_planner": _set("planner", value="insertion+trans", reason="unknown planner 'insertion+trans'"),
+    "unknown_field": _set("colour", value="red", reason="Extra inputs are not permitted"),
     "missing_depot": (lambda b: b.pop("depot"), ["body", "depot"], "Field required"),
 }
 
