@@ -56,3 +56,83 @@ def test_a_range_bound_mission_pyvrp_serves_fully_is_fully_served_by_auto():
     plan = AutoPlanner(iterations=300).solve(instance, 30.0, 0)
     assert violations(instance, plan) == []
     assert evaluate(instance, plan).served == 300
+
+
+def test_only_untimed_prize_only_range_bound_missions_count_as_the_chao_kind(chao_dir):
+    """The Chao files are prize-only and range-bound; a mission with a distance cost, one whose
+    payload binds, or a timed one is not."""
+    from dataclasses import replace
+
+    from models.planners.auto import prize_only_range_bound
+
+    chao = read_chao(chao_dir / "instances" / "p4.3.b.txt")
+    assert prize_only_range_bound(chao)
+    assert not prize_only_range_bound(replace(chao, alpha=0.01))
+    assert prize_only_range_bound(regime_set("alpha0", 60, 4, 1, seed=11)[0])  # demand 6.1 of capacity 6.6
+    assert not prize_only_range_bound(regime_set("alpha0", 120, 4, 1, seed=11)[0])  # the payload binds
+    assert not prize_only_range_bound(regime_set("light", 60, 4, 1, seed=11)[0])  # alpha = 0.01
+    timed = regime_set("sar", 40, 3, 1, seed=11)[0]
+    assert not prize_only_range_bound(replace(timed, alpha=0.0, capacity=timed.capacity * 1e6))
+
+
+def _searches(monkeypatch) -> list[tuple[int | None, float | None, bool]]:
+    """Record each PyVRP search auto starts (restart_after, max_penalty, warm-started) and answer
+    it with an empty plan, so that the construction's plan is the one returned."""
+    from models.planners.pyvrp_planner import PyVRPPlanner
+    from models.problem import Plan
+
+    started: list[tuple[int | None, float | None, bool]] = []
+
+    def solve(self, instance, time_limit, seed, initial=None):
+        started.append((self.restart_after, self.max_penalty, initial is not None))
+        return Plan.empty(instance, self.name, 0.0)
+
+    monkeypatch.setattr(PyVRPPlanner, "solve", solve)
+    return started
+
+
+def test_a_chao_kind_mission_gets_restarts_and_a_strict_second_search(monkeypatch, chao_dir):
+    """On a prize-only, range-bound mission auto runs a cold search with restarts, a cold search
+    with the same restarts and the higher penalty cap, then the warm continuation with restarts."""
+    started = _searches(monkeypatch)
+    instance = read_chao(chao_dir / "instances" / "p4.3.b.txt")
+    plan = AutoPlanner(restart_after=700, strict_penalty=3e6).solve(instance, 2.0, 0)
+    assert started == [(700, None, False), (700, 3e6, False), (700, None, True)]
+    assert plan.routes == CheapestInsertionPlanner().solve(instance, 2.0, 0).routes
+
+
+@pytest.mark.parametrize("regime", ["paper", "light", "alpha0"])
+def test_other_missions_keep_pyvrps_own_settings(monkeypatch, regime):
+    """Elsewhere (here alpha = 0.01, or alpha = 0 with a payload that binds: 120 targets, 4 UAVs)
+    auto runs one cold search and the warm continuation, both with PyVRP's settings."""
+    started = _searches(monkeypatch)
+    AutoPlanner().solve(regime_set(regime, 120, 4, 1, seed=11)[0], 2.0, 0)
+    assert started == [(None, None, False), (None, None, True)]
+
+
+def test_pyvrp_gets_the_restarts_and_the_penalty_cap_it_is_given():
+    """PyVRPPlanner's restart_after and max_penalty reach PyVRP's SolveParams; unset, PyVRP's own
+    defaults are used (the ``pyvrp`` reference keeps them)."""
+    import pyvrp
+
+    from models.planners.pyvrp_planner import PyVRPPlanner
+
+    params = PyVRPPlanner(restart_after=1000, max_penalty=1e7)._params(pyvrp)
+    assert params.ils.num_iters_no_improvement == 1000
+    assert params.penalty.max_penalty == 1e7
+    assert PyVRPPlanner()._params(pyvrp) == pyvrp.SolveParams()
+    assert get_planner("pyvrp")._params(pyvrp) == pyvrp.SolveParams()
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"restart_after": 0}, "restart_after must be >= 1"),
+        ({"strict_penalty": 0.0}, "strict_penalty must be positive"),
+        ({"strict_penalty": float("inf")}, "strict_penalty must be positive"),
+    ],
+)
+def test_auto_search_options_are_checked(options, message):
+    """Restarts after fewer than one iteration, or a penalty cap that is not positive and finite, are refused."""
+    with pytest.raises(ValueError, match=message):
+        AutoPlanner(**options)

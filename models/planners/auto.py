@@ -4,10 +4,15 @@ Small missions (below ``large_targets`` targets) get a portfolio run in turn:
 
 1. **Construction**: greedy cheapest insertion by the gain in J
    (:class:`~models.planners.insertion.CheapestInsertionPlanner`; milliseconds at N = 100).
-2. **Cold search**: PyVRP on the whole mission from its own start (a random solution improved by
-   one local search) for ``cold_share`` of the time left.
-3. **Continuation**: PyVRP again, warm-started (``initial``) from the better of the two plans so
-   far by J, for the rest of the time.
+2. **Cold searches**: PyVRP on the whole mission from its own start (a random solution improved by
+   one local search), with PyVRP's own settings. On a prize-only mission whose payload cannot bind
+   (alpha = 0, untimed: the Chao files; :func:`prize_only_range_bound`) two of them: one that goes
+   back to its best solution after ``restart_after`` iterations without a new one, and one with
+   the same restarts whose penalty on excess distance may grow to ``strict_penalty`` (PyVRP's cap
+   is 1e5).
+3. **Continuation**: PyVRP again (with the restarts on such a mission), warm-started
+   (``initial``) from the best plan so far by J. Each search, the continuation included, gets an
+   equal share of the time left when it starts.
 4. **Choice**: the best plan by the exact objective J (Eq. (1), balance term included, which
    PyVRP does not see).
 
@@ -19,6 +24,18 @@ plan lowered J on the paper's missions (N = 200, K = 6, 5 s: below cold PyVRP on
 414.5 against 417.6), while the cold half followed by a warm continuation from the better plan
 was not (418.8) and kept 38 on p4.3.b. Figures: docs/benchmarks.md ("A default planner that
 never collapses").
+
+Why the restarts and the strict search: on the 47 Chao files where auto (one cold search, one
+continuation, PyVRP's own settings) missed the best known value at 10 s, the best known value was
+matched on 3 (mean gap 1.10 %); with restarts after 1,000 iterations on 15 (0.70 %); with a penalty
+cap of 1e7 alone on 14 (1.30 %: far better on some files, far worse on others); with both searches
+as above on 15 (0.62 %). Restarts after 300, 500 and 3,000 iterations matched 14, 11 and 6. (One
+run each, 2-core machine, two files at a time; figures in docs/benchmarks.md.) Elsewhere both
+cost J (five missions each, one run, the sum of J with PyVRP's settings / with the restarts and
+the strict search / ``pyvrp``): ``alpha0`` N = 300, K = 6, 5 s 746.05 / 744.56 / 744.33;
+``paper`` N = 200, K = 6, 10 s 712.94 / 711.09 / 711.93; ``light`` N = 200 at 10 s and N = 300 at
+5 s, K = 6, 2234.30 / 2231.39 / 2231.27. Where alpha > 0 the prize weight is 1 / alpha, and a
+route too long never pays.
 
 Large missions (from ``large_targets`` on) go to the decomposition planner
 (:mod:`models.planners.decompose`) when the fleet's payload binds (the targets' demands add up
@@ -44,14 +61,15 @@ K = 6) over auto planning without the survival curves, both scored with them (co
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from ..problem import Instance, Plan, evaluate, violations
 from ..repair import repair_routes
 from .base import Deadline, Planner
 
-__all__ = ["AutoPlanner", "payload_binds"]
+__all__ = ["AutoPlanner", "payload_binds", "prize_only_range_bound"]
 
 #: A PyVRP search is not started with less than this many seconds left.
 _MIN_SEARCH_S = 0.05
@@ -64,6 +82,15 @@ def payload_binds(instance: Instance) -> bool:
     """Whether the fleet's payload can bind: the targets' demands add up to more than the UAVs'
     capacities (Eq. (6) summed over the fleet). If not, only the range (Eq. (7)) limits the plan."""
     return bool(instance.demand.sum() > instance.capacity.sum())
+
+
+def prize_only_range_bound(instance: Instance) -> bool:
+    """Whether ``instance`` is untimed, prize-only (alpha = 0) and its payload cannot bind
+    (:func:`payload_binds`): the team orienteering problem of the Chao files, where only the range
+    limits the plan and PyVRP's prizes are worth about a thousand ranges each
+    (:func:`~models.planners.pyvrp_planner._prize_weight`), so that a route slightly too long pays
+    under PyVRP's own cap on the penalty."""
+    return instance.timing is None and instance.alpha == 0 and not payload_binds(instance)
 
 
 @dataclass(frozen=True)
@@ -80,9 +107,15 @@ class AutoPlanner:
     whole_targets
         Large missions whose payload cannot bind (total demand within the fleet's total capacity)
         go to PyVRP on the whole mission up to this many targets, to ``decompose`` above. Must be >= 0.
-    cold_share
-        Share of the time left after the construction that the cold PyVRP search gets, in (0, 1);
-        the warm continuation gets the rest.
+    restart_after
+        On a prize-only, range-bound mission (:func:`prize_only_range_bound`), the searches'
+        iterations without a new best after which PyVRP's iterated local search goes back to its
+        best solution
+        (:attr:`~models.planners.pyvrp_planner.PyVRPPlanner.restart_after`); ``None``: PyVRP's default.
+    strict_penalty
+        On such a mission, the cap on PyVRP's penalty per unit of excess distance or load of a
+        second cold search (:attr:`~models.planners.pyvrp_planner.PyVRPPlanner.max_penalty`);
+        ``None``: no second cold search.
     construction_share
         Most of the time limit the insertion construction of a small mission may take, in
         (0, 1); it stops early with a feasible partial plan (it needs 0.01 s at N = 100).
@@ -100,7 +133,8 @@ class AutoPlanner:
     large_targets: int = 500
     whole_targets: int = 3000
     construction_share: float = 0.2
-    cold_share: float = 0.5
+    restart_after: int | None = 1000
+    strict_penalty: float | None = 1e7
     iterations: int | None = None
     workers: int = 1
     on_progress: Callable[[str, float | None], None] | None = None
@@ -110,11 +144,14 @@ class AutoPlanner:
             raise ValueError("large_targets must be >= 1.")
         if self.whole_targets < 0:
             raise ValueError("whole_targets must be >= 0.")
-        for field in ("construction_share", "cold_share"):
-            if not 0 < getattr(self, field) < 1:
-                raise ValueError(f"{field} must be in (0, 1).")
+        if not 0 < self.construction_share < 1:
+            raise ValueError("construction_share must be in (0, 1).")
         if self.workers < 1:
             raise ValueError("workers must be >= 1.")
+        if self.restart_after is not None and self.restart_after < 1:
+            raise ValueError("restart_after must be >= 1 (or None).")
+        if self.strict_penalty is not None and not (math.isfinite(self.strict_penalty) and self.strict_penalty > 0):
+            raise ValueError("strict_penalty must be positive and finite (or None).")
 
     def choose(self, instance: Instance) -> Planner:
         """The search planner for ``instance``: ``pyvrp`` below ``large_targets`` targets and for
@@ -141,6 +178,11 @@ class AutoPlanner:
         from .uav_groups import PlanState
 
         search = PyVRPPlanner(max_iterations=self.iterations)
+        colds: tuple[PyVRPPlanner, ...] = (search,)
+        if prize_only_range_bound(instance):  # see the module docstring: restarts, and a strict second search
+            search = replace(search, restart_after=self.restart_after)
+            strict = () if self.strict_penalty is None else (replace(search, max_penalty=self.strict_penalty),)
+            colds = (search, *strict)
 
         def objective(plan: Plan) -> float:
             if instance.timing is not None:
@@ -150,14 +192,17 @@ class AutoPlanner:
         # 1. Construction: feasible, deterministic, and the fallback if the searches do worse.
         start = CheapestInsertionPlanner().solve(instance, self.construction_share * time_limit, seed)
         plans = [_timed_feasible(instance, start)]
-        # 2. Cold search: PyVRP from its own start (it keeps its best feasible solution).
-        if deadline.left() > _MIN_SEARCH_S:
-            plans.append(_timed_feasible(instance, search.solve(instance, self.cold_share * deadline.left(), seed)))
-        # 3. Continuation from the better plan so far, for what is left.
-        base = max(reversed(plans), key=objective)  # ties: the search's plan
+        # 2. Cold searches: PyVRP from its own start (each keeps its best feasible solution); each
+        # search, the continuation included, an equal share of the time left.
+        for j, cold in enumerate(colds):
+            if deadline.left() > _MIN_SEARCH_S:
+                budget = deadline.left() / (len(colds) + 1 - j)
+                plans.append(_timed_feasible(instance, cold.solve(instance, budget, seed + j)))
+        # 3. Continuation from the best plan so far, for what is left.
+        base = max(reversed(plans), key=objective)  # ties: the latest search's plan
         left = deadline.left() - _MARGIN_SHARE * time_limit
         if left > _MIN_SEARCH_S:
-            plans.append(_timed_feasible(instance, search.solve(instance, left, seed + 1, initial=base)))
+            plans.append(_timed_feasible(instance, search.solve(instance, left, seed + len(colds), initial=base)))
         # 4. Choice by the exact J (ties: the latest plan).
         best = max(reversed(plans), key=objective)
         return Plan(best.routes, self.name, deadline.elapsed())

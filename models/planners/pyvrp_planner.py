@@ -109,6 +109,18 @@ class PyVRPPlanner:
         Decaying missions with fewer targets are planned with whole prizes, then value tiers; from
         this many on with one model of whole prizes (tiers multiply the clients, up to 900 at N = 300,
         and the searches starve). Must be >= 1.
+    restart_after
+        Iterations without a new best after which the iterated local search goes back to its best
+        solution (PyVRP's ``num_iters_no_improvement``); ``None``: PyVRP's default (150,000, which a
+        search of seconds never reaches). Must be >= 1.
+    max_penalty
+        Cap on PyVRP's penalty per unit of excess distance or load (its ``max_penalty``); ``None``:
+        PyVRP's default (1e5). A higher cap keeps the search nearer the feasible region where large
+        prizes would otherwise pay for a slightly too long route (Chao files). Must be positive.
+
+    ``pyvrp`` in the registry keeps PyVRP's own settings: it is the reference that ``auto`` is
+    measured against. ``auto`` sets ``restart_after`` and ``max_penalty`` for its small-mission
+    searches (:mod:`models.planners.auto`).
     """
 
     name: str = "pyvrp"
@@ -117,6 +129,8 @@ class PyVRPPlanner:
     polish_share: float = 0.1
     decay_polish_share: float = 0.65
     tier_targets: int = 200
+    restart_after: int | None = None
+    max_penalty: float | None = None
 
     def __post_init__(self) -> None:
         if self.max_iterations is not None and self.max_iterations < 0:
@@ -128,6 +142,10 @@ class PyVRPPlanner:
                 raise ValueError(f"{field} must be in [0, 1).")
         if self.tier_targets < 1:
             raise ValueError("tier_targets must be >= 1.")
+        if self.restart_after is not None and self.restart_after < 1:
+            raise ValueError("restart_after must be >= 1 (or None).")
+        if self.max_penalty is not None and not (math.isfinite(self.max_penalty) and self.max_penalty > 0):
+            raise ValueError("max_penalty must be positive and finite (or None).")
 
     def solve(self, instance: Instance, time_limit: float, seed: int, initial: Plan | None = None) -> Plan:
         """A feasible plan within ``time_limit`` seconds (wall clock, set-up included).
@@ -201,7 +219,15 @@ class PyVRPPlanner:
             # weights on Chao files); the plan is rechecked below, so the warning is noise here.
             warnings.simplefilter("ignore", category=PenaltyBoundWarning)
             start = None if initial is None else _warm_start(data, initial, pyvrp, instance, timed)
-            result = pyvrp.solve(data, stop, seed=seed, collect_stats=False, display=False, initial_solution=start)
+            result = pyvrp.solve(
+                data,
+                stop,
+                seed=seed,
+                collect_stats=False,
+                display=False,
+                params=self._params(pyvrp),
+                initial_solution=start,
+            )
         # Vehicle type k is UAV k; client i is target i (timed: a tier of target timed.target[i]).
         # Rounding is conservative, so a feasible PyVRP solution should need no repair; an
         # infeasible one gets repaired.
@@ -231,6 +257,18 @@ class PyVRPPlanner:
 
         routes = [max(pair, key=lambda r: score(k, r)) for k, pair in enumerate(zip(plain, reordered, strict=True))]
         return list(improve(instance, routes, until))
+
+    def _params(self, pyvrp):
+        """PyVRP's ``SolveParams``: its defaults but for ``restart_after`` and ``max_penalty``."""
+        from pyvrp.IteratedLocalSearch import IteratedLocalSearchParams
+        from pyvrp.PenaltyManager import PenaltyParams
+
+        settings = {}
+        if self.restart_after is not None:
+            settings["ils"] = IteratedLocalSearchParams(num_iters_no_improvement=self.restart_after)
+        if self.max_penalty is not None:
+            settings["penalty"] = PenaltyParams(max_penalty=self.max_penalty)
+        return pyvrp.SolveParams(**settings)
 
     # -- model building ----------------------------------------------------------
     def _problem_data(
