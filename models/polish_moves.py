@@ -26,15 +26,15 @@ insertion by :meth:`models.timing.RouteTimes.insertion_value` (O(1) from the for
 :func:`models.timing.route_times` (``feasible``). The prize term of J is then the decayed prize
 ``sum p_i f_i(t_i)`` of each route (``PolishState.value``), so a move that delays a decaying target
 pays for it. How the candidates are chosen and timed: :mod:`models.polish_timed`. Untimed missions
-take exactly the moves they took before.
+take exactly the moves they took before. The routes being polished and their loads, lengths and
+decayed prizes: :class:`models.polish_state.PolishState` (importable from here too).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
+from .polish_state import PolishState
 from .polish_timed import (
     TIMED_TRIES,
     apply_best_timed,
@@ -45,7 +45,7 @@ from .polish_timed import (
 )
 from .problem import TOLERANCE, Instance, route_length
 from .search import detour, removal_deltas, reversal_deltas
-from .timing import TIME_TOLERANCE, RouteTimes, route_times
+from .timing import TIME_TOLERANCE
 
 __all__ = ["EPS", "PolishState", "insert", "or_opt", "remove", "swap", "two_opt"]
 
@@ -55,98 +55,6 @@ EPS = 1e-9
 _OR_OPT_MOVES = tuple((size, reverse) for size in (1, 2, 3) for reverse in (False, True))
 #: Upper bound on the candidates scored at once by insertion (UAVs x edges x targets).
 _INSERT_CHUNK = 1 << 21
-
-
-@dataclass
-class PolishState:
-    """The routes being polished, with each UAV's load and length (kept up to date).
-
-    ``tabu`` marks targets that insertion and swap leave out for now (a perturbation's
-    removed targets, so that the search looks elsewhere first). On a timed mission ``value`` holds
-    each route's decayed prize ``sum p_i f_i(t_i)`` (:func:`models.timing.route_times`).
-    """
-
-    instance: Instance
-    routes: list[list[int]]
-    load: np.ndarray  # [K]
-    length: np.ndarray  # [K]
-    tabu: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))  # [N] bool, or empty: none
-    value: np.ndarray | None = None  # [K] decayed prize per route; None: an untimed mission
-    _times: dict[int, RouteTimes] = field(default_factory=dict, repr=False)  # route k's slack, while unchanged
-
-    @classmethod
-    def of(cls, instance: Instance, routes) -> PolishState:
-        """The state of ``routes`` (one target list per UAV)."""
-        k_count = instance.num_uavs
-        state = cls(instance, [list(r) for r in routes], np.zeros(k_count), np.zeros(k_count))
-        if instance.timing is not None:
-            state.value = np.zeros(k_count)
-        for k, route in enumerate(state.routes):
-            state.set_route(k, route)
-        return state
-
-    def copy(self) -> PolishState:
-        """An independent copy (routes, loads, lengths, decayed prizes; no tabu)."""
-        value = None if self.value is None else self.value.copy()
-        routes = [list(r) for r in self.routes]
-        return PolishState(self.instance, routes, self.load.copy(), self.length.copy(), value=value)
-
-    @property
-    def usage(self) -> np.ndarray:
-        """U_k = load_k / Q_k, 0 for an unbounded capacity; # [K]."""
-        inst = self.instance
-        return np.where(np.isinf(inst.capacity), 0.0, self.load / inst.capacity)
-
-    def objective(self) -> float:
-        """J of Eq. (1) of the routes (each target at most once; decayed prizes on a timed mission)."""
-        inst = self.instance
-        if self.value is not None:
-            prize = float(self.value.sum())
-        else:
-            prize = sum(float(inst.prize[r].sum()) for r in self.routes)
-        return prize - inst.alpha * float(self.length.sum()) - inst.beta * float(self.usage.var())
-
-    def padded(self) -> tuple[np.ndarray, np.ndarray]:
-        """Node indices start, targets, end of every route, padded with the end node; # [K, P], counts # [K]."""
-        inst, k_count = self.instance, self.instance.num_uavs
-        counts = np.array([len(r) for r in self.routes])
-        nodes = np.repeat(np.array([inst.end_node(k) for k in range(k_count)])[:, None], counts.max() + 2, 1)
-        for k, route in enumerate(self.routes):
-            nodes[k, 0] = inst.start_node(k)
-            nodes[k, 1 : len(route) + 1] = route
-        return nodes, counts
-
-    def set_route(self, k: int, route: list[int]) -> None:
-        """Make ``route`` UAV k's route (no checks)."""
-        self.routes[k] = route
-        self.load[k] = self.instance.demand[route].sum()
-        self.length[k] = route_length(self.instance, k, route)
-        if self.value is not None:
-            self.value[k] = self.timed_value(k, route)
-            self._times.pop(k, None)
-
-    def fits(self, k: int, route: list[int]) -> bool:
-        """Route ``route`` within UAV k's capacity and range, and on a timed mission its windows and
-        endurance (timed only when the range and capacity hold)."""
-        inst = self.instance
-        load_ok = inst.demand[route].sum() <= inst.capacity[k] + TOLERANCE
-        fits = bool(load_ok and route_length(inst, k, route) <= inst.range[k] + TOLERANCE)
-        if fits and inst.timing is not None:
-            return bool(np.isfinite(self.timed_value(k, route)))
-        return fits
-
-    def timed_value(self, k: int, route: list[int]) -> float:
-        """The decayed prize ``sum p_i f_i(t_i)`` of UAV k flying ``route`` on a timed mission, -inf
-        where it breaks a window or the endurance (:func:`models.timing.route_times`)."""
-        line = route_times(self.instance, k, route)
-        return float((self.instance.prize[route] * line.fraction).sum()) if line.feasible else -np.inf
-
-    def times(self, k: int) -> RouteTimes:
-        """Route k's timeline and forward time slack (:class:`models.timing.RouteTimes`), kept until
-        the route changes; a timed mission."""
-        if k not in self._times:
-            self._times[k] = RouteTimes(self.instance, k, self.routes[k])
-        return self._times[k]
 
 
 def _distance(instance: Instance, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -22,15 +22,11 @@ At most :data:`TIMED_TRIES` candidates are timed per move (per route for 2-opt a
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
+from .polish_state import PolishState
 from .problem import TOLERANCE, Instance, route_length
 from .timing import RouteTimes
-
-if TYPE_CHECKING:
-    from .polish_moves import PolishState
 
 __all__ = [
     "TIMED_TRIES",

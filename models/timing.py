@@ -8,7 +8,9 @@ The data: :class:`Timing`
 -------------------------
 An :class:`models.problem.Instance` may carry a :class:`Timing` (``instance.timing``); without one
 (``None``, the default) time does not exist and every plan and objective is today's. Units: length
-in the instance's own units (as ``range``), time in **minutes since the mission's start**.
+in the instance's own units (as ``range``), time in **minutes since the mission's start**. What this
+module reads of an instance is named by :class:`TimedMission` (so it never imports
+:mod:`models.problem`, which imports it).
 
 The rule: :func:`timeline`
 --------------------------
@@ -47,18 +49,18 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from .problem import Instance
+from .metric import Metric
 
 __all__ = [
     "TIME_TOLERANCE",
     "LegMinutes",
     "RouteClock",
     "RouteTimes",
+    "TimedMission",
     "Timeline",
     "Timing",
     "avalanche_curve",
@@ -249,6 +251,31 @@ class Timing:
         )
 
 
+class TimedMission(Protocol):
+    """What this module reads of a mission: :class:`models.problem.Instance` is one.
+
+    ``timing`` (None: untimed), ``metric`` (the leg lengths over the N + 2K nodes), ``points`` (the
+    nodes' coordinates, (N + 2K, 2), for the legs' headings), ``prize`` (per target, (N,)) and the
+    node ids of UAV k's start and end base.
+    """
+
+    @property
+    def timing(self) -> Timing | None: ...
+
+    @property
+    def metric(self) -> Metric: ...
+
+    @property
+    def points(self) -> np.ndarray: ...
+
+    @property
+    def prize(self) -> np.ndarray: ...
+
+    def start_node(self, k: int) -> int: ...
+
+    def end_node(self, k: int) -> int: ...
+
+
 def value_fraction(timing: Timing, targets: np.ndarray, t: np.ndarray) -> np.ndarray:
     """``f_i(t)`` for each target of ``targets`` at its time ``t`` (minutes; arrays of one shape):
     ``0.5 ** (t / half_life)``, or the target's value curve interpolated (flat before its first and
@@ -273,7 +300,7 @@ def ground_speed(airspeed: np.ndarray, wind: np.ndarray, heading: np.ndarray) ->
     return along + np.sqrt(airspeed**2 - float(wind @ wind) + along**2)
 
 
-def travel_minutes(instance: Instance, uav: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def travel_minutes(instance: TimedMission, uav: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Minutes UAV ``uav`` takes from node ``a[i]`` to node ``b[i]`` (integer arrays of one shape).
 
     The length comes from ``instance.metric``, the heading from the straight line between the
@@ -373,7 +400,7 @@ def timeline(
     return Timeline(takeoff, arrival, start, departure, landing, np.ones(m), late, float(endurance), float(land_by))
 
 
-def route_times(instance: Instance, uav: int, route: Sequence[int] | np.ndarray) -> Timeline:
+def route_times(instance: TimedMission, uav: int, route: Sequence[int] | np.ndarray) -> Timeline:
     """UAV ``uav``'s ``route`` (target indices) on ``instance`` flown by the rule of this module."""
     timing = instance.timing
     assert timing is not None, "route_times needs a timed instance"
@@ -405,7 +432,7 @@ class RouteClock:
     land_by: float = np.inf
 
     @classmethod
-    def of(cls, instance: Instance, uav: int, route: Sequence[int] | np.ndarray) -> RouteClock:
+    def of(cls, instance: TimedMission, uav: int, route: Sequence[int] | np.ndarray) -> RouteClock:
         """The clock of UAV ``uav`` flying ``route`` (target indices) on ``instance.metric``."""
         timing = instance.timing
         assert timing is not None, "RouteClock.of needs a timed instance"
@@ -433,7 +460,7 @@ class RouteClock:
         )
 
 
-def route_fits(instance: Instance, uav: int, route: Sequence[int] | np.ndarray) -> bool:
+def route_fits(instance: TimedMission, uav: int, route: Sequence[int] | np.ndarray) -> bool:
     """Whether ``route`` meets UAV ``uav``'s windows and endurance (True on an untimed instance;
     range and capacity are :func:`models.problem.violations`' own)."""
     if instance.timing is None:
@@ -457,7 +484,7 @@ class RouteTimes:
         The timed instance, the UAV and its route (target indices).
     """
 
-    def __init__(self, instance: Instance, uav: int, route: Sequence[int] | np.ndarray) -> None:
+    def __init__(self, instance: TimedMission, uav: int, route: Sequence[int] | np.ndarray) -> None:
         timing = instance.timing
         assert timing is not None, "RouteTimes needs a timed instance"
         self.instance, self.uav = instance, int(uav)
