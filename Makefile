@@ -33,7 +33,7 @@ lint: setup
 test: lint
 	$(BIN)/pytest
 
-# The edit loop: every test not marked slow (1,040 tests, 95 s here); `make test` runs them all (1,324).
+# The edit loop: every test not marked slow (1,049 tests, 85 s here); `make test` runs them all (1,333).
 test-fast: setup
 	$(BIN)/pytest -m "not slow"
 
