@@ -87,7 +87,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         summary="Mission planning for heterogeneous UAV fleets (LSH-TOP): WGS84 in, GeoJSON routes out.",
         version="0.1.0",
         lifespan=lifespan,
-        docs_url=None,  # served by app.api.routes.docs from the vendored assets in /static (app/static/vendor)
+        docs_url=None,  # served by app.api.routes.docs from the vendored assets in /static (app/api/static/vendor)
         redoc_url=None,
     )
     cfg = settings or get_settings()
@@ -104,7 +104,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(StarletteHTTPException, _http_error)  # type: ignore[arg-type]
     for module in (health, missions, maps, exports, models, admin, docs):
         app.include_router(module.router)
-    app.mount("/static", StaticFiles(directory=Path(__file__).parent / "static" / "vendor"), name="static")
+    app.mount("/static", StaticFiles(directory=Path(__file__).parent / "api" / "static" / "vendor"), name="static")
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]  # FastAPI's documented way to extend the schema
     origins = [o.strip() for o in cfg.cors_origins.split(",") if o.strip()]
     if origins:

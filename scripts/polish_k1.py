@@ -2,7 +2,7 @@
 
 The 20 missions of ``docs/bench/router_k1.md`` (``uavplan generate``'s distribution, seed 2026),
 planned by ``kmeans+trans`` (POMO-8) and ``kmeans+trans-greedy`` with a 1 s limit, then improved by
-:func:`models.polish.polish_plan` until 2 s in all; objective as a share of ``pyvrp``'s with 2 s from
+:func:`models.search.polish.polish_plan` until 2 s in all; objective as a share of ``pyvrp``'s with 2 s from
 ``docs/bench/router_k1_records.csv`` (sum over the missions). Run as ``python -m scripts.polish_k1``.
 """
 
@@ -14,8 +14,8 @@ from pathlib import Path
 
 from models.generate import GeneratorConfig, generate_set
 from models.planners import build_planner
-from models.polish import polish_plan
 from models.problem import evaluate, violations
+from models.search.polish import polish_plan
 
 RECORDS = Path(__file__).resolve().parents[1] / "docs" / "bench" / "router_k1_records.csv"
 

@@ -1,7 +1,7 @@
 """The map page in a real browser: headless Chromium draws one route per UAV with no console error.
 
 Needs Debian's ``chromium`` (``apt-get install -y chromium``); skipped without it. The page is
-served from 127.0.0.1 (the vendored app/static/vendor and the generated HTML), loaded with
+served from 127.0.0.1 (the vendored app/api/static/vendor and the generated HTML), loaded with
 ``--dump-dom`` (what it drew is on ``<body data-...>``; console messages go to stderr with
 ``--enable-logging=stderr``) and photographed to docs/map.png.
 """
@@ -35,8 +35,8 @@ class _Quiet(SimpleHTTPRequestHandler):
 
 @pytest.fixture
 def site(tmp_path) -> Iterator[tuple[str, Path]]:
-    """An HTTP server on 127.0.0.1 serving app/static/vendor at /static and tmp_path's files at /."""
-    (tmp_path / "static").symlink_to(ROOT / "app" / "static" / "vendor", target_is_directory=True)
+    """An HTTP server on 127.0.0.1 serving app/api/static/vendor at /static and tmp_path's files at /."""
+    (tmp_path / "static").symlink_to(ROOT / "app" / "api" / "static" / "vendor", target_is_directory=True)
     server = ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(_Quiet, directory=str(tmp_path)))
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()

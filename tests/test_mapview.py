@@ -15,7 +15,7 @@ from app.geo.frame import geodesic_m, make_frame
 from app.geo.mapview import PALETTE, map_html
 from app.geo.zones import zone_features, zones_from_geojson
 
-STATIC = Path(__file__).parents[1] / "app" / "static" / "vendor"
+STATIC = Path(__file__).parents[1] / "app" / "api" / "static" / "vendor"
 DEPOT = (8.535, 47.370)
 ZONE = {"type": "Polygon", "coordinates": [[[8.545, 47.365], [8.552, 47.375], [8.552, 47.365], [8.545, 47.365]]]}
 TARGETS = {  # id: (lon, lat, prize, demand, flown by)
@@ -106,7 +106,7 @@ def test_not_a_feature_collection_is_refused():
 
 
 def test_leaflet_is_vendored_with_its_licence():
-    """app/static/vendor/leaflet holds leaflet.js, leaflet.css, its marker images and its BSD licence."""
+    """app/api/static/vendor/leaflet holds leaflet.js, leaflet.css, its marker images and its BSD licence."""
     names = {p.relative_to(STATIC / "leaflet").as_posix() for p in (STATIC / "leaflet").rglob("*") if p.is_file()}
     assert {"leaflet.js", "leaflet.css", "LICENSE", "images/marker-icon.png", "images/layers.png"} <= names
     assert "BSD 2-Clause" in (STATIC / "leaflet" / "LICENSE").read_text()

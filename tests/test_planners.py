@@ -147,7 +147,7 @@ def test_bad_planner_options_are_named(spec, message):
 @pytest.mark.parametrize("spec", ["kmeans+trans:polish=0.5", "greedy+trans:polish=0.5", "mcts+trans:polish=0.3",
                                   "kmeans+ortools:polish=0.4"])  # fmt: skip
 def test_polishing_keeps_a_plan_feasible_and_no_worse_than_the_planners_own(spec):
-    """``polish``: the planner's own plan in the rest of the limit, then models.polish; feasible, labelled with
+    """``polish``: the planner's own plan in the rest of the limit, then models.search.polish; feasible, labelled with
     the whole name and, for the deterministic network planners, at least as good as without it."""
     inst = generate(GeneratorConfig(num_targets=40, num_uavs=3), np.random.default_rng(11))
     polished = get_planner(spec).solve(inst, 2.0, 0)

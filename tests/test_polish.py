@@ -7,10 +7,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from models.polish import polish_plan
-from models.polish_moves import PolishState, insert, or_opt, remove, swap, two_opt
 from models.problem import Instance, Plan, evaluate, violations
 from models.repair import repair_routes
+from models.search.moves import PolishState, insert, or_opt, remove, swap, two_opt
+from models.search.polish import polish_plan
 
 
 def square(**changes) -> Instance:

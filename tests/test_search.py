@@ -40,8 +40,11 @@ def test_one_two_opt_in_the_tree():
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1] / "models"
-    users = {p.name for p in root.rglob("*.py") if "reversal_deltas(" in p.read_text() and p.parent.name != "search"}
-    assert users == {"polish_moves.py", "alns_router.py", "relocate.py"}
+    home = root / "search" / "two_opt.py"
+    users = {
+        p.relative_to(root).as_posix() for p in root.rglob("*.py") if p != home and "reversal_deltas(" in p.read_text()
+    }
+    assert users == {"search/moves.py", "planners/alns_router.py", "search/relocate.py"}
 
 
 def _route_length(pair, nodes):
@@ -108,5 +111,17 @@ def test_one_untimed_insertion_evaluator_in_the_tree():
 
     root = Path(__file__).resolve().parents[1] / "models"
     asks = ("insertion_deltas(", "removal_deltas(", "detour(")
-    users = {p.name for p in root.rglob("*.py") if p.parent.name != "search" and any(a in p.read_text() for a in asks)}
-    assert users == {"insertion.py", "alns_router.py", "polish_moves.py", "exchange.py", "alloc_env.py", "relocate.py"}
+    home = root / "search" / "insertion.py"
+    users = {
+        p.relative_to(root).as_posix()
+        for p in root.rglob("*.py")
+        if p != home and any(a in p.read_text() for a in asks)
+    }
+    assert users == {
+        "planners/insertion.py",
+        "planners/alns_router.py",
+        "search/moves.py",
+        "planners/exchange.py",
+        "neural/alloc_env.py",
+        "search/relocate.py",
+    }

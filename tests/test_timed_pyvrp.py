@@ -18,8 +18,8 @@ from models.planners.auto import AutoPlanner
 from models.planners.decompose import DecomposePlanner
 from models.planners.pyvrp_planner import PyVRPPlanner, _models
 from models.planners.pyvrp_timing import Clock, value_tiers
-from models.planners.relocate import improve, route_value
 from models.problem import Instance, Plan, evaluate, route_length, violations
+from models.search.relocate import improve, route_value
 from models.timing import Timing, avalanche_curve, route_times, value_fraction, wind_vector
 
 GOLDEN = Path(__file__).parent / "data" / "untimed_pyvrp_before_timing.json"
@@ -245,7 +245,7 @@ def test_improve_only_raises_the_exact_objective():
 def test_a_swap_brings_in_a_better_target_where_the_payload_is_full():
     """One UAV of payload 1 serves target 0 (prize 1); target 1 (prize 5, as near) does not fit beside
     it: improve swaps them, as no insertion can."""
-    from models.planners.relocate import _Plan, _swap
+    from models.search.relocate import _Plan, _swap
 
     instance = line(Timing.of(2, 1, speed=1.0), n=2).replace(
         prize=np.array([1.0, 5.0]), demand=np.array([1.0, 1.0]), capacity=np.array([1.0])
@@ -260,7 +260,7 @@ def test_a_reversal_serves_the_decaying_target_first():
     """Target 0 at (1, 0) keeps its value, target 1 at (0, 1) halves it every 0.5 min (airspeed 1 per
     minute): flown 0 then 1, target 1 is reached at 1 + sqrt(2) min (3.5 % of its prize); reversed,
     at 1 min (25 %), with the same length. The reversal move takes it; on the better order it finds none."""
-    from models.planners.relocate import _Plan, _reverse
+    from models.search.relocate import _Plan, _reverse
 
     instance = Instance(
         depot=[0, 0],
@@ -348,7 +348,7 @@ def test_resequence_reorders_a_late_route_and_stops_at_its_deadline():
     """Target 0 (x = 1) closes at 1.5: flown second (after x = 2) it is late, first it fits; with its
     deadline already passed resequence returns the route as it is. Its lateness of any order is the
     rule's (relocate.lateness)."""
-    from models.planners.relocate import _Orders, lateness, resequence
+    from models.search.relocate import _Orders, lateness, resequence
 
     instance = line(Timing.of(2, 1, speed=1.0, latest=[1.5, np.inf]), n=2)
     assert lateness(instance, 0, (1, 0)) == pytest.approx(1.5)

@@ -19,11 +19,11 @@ from models.neural.training.mission_pool import PoolConfig, allocation_subproble
 from models.planners.exchange import exchange
 from models.planners.insertion import CheapestInsertionPlanner
 from models.planners.uav_groups import PlanState, group_uavs, sub_problems, sweep_anchors
-from models.polish import polish_plan
-from models.polish_moves import PolishState, insert, or_opt, remove, swap, two_opt
-from models.polish_timed import insertion_bounds
 from models.problem import Instance, Plan, evaluate, violations
 from models.repair import repair_routes
+from models.search.moves import PolishState, insert, or_opt, remove, swap, two_opt
+from models.search.polish import polish_plan
+from models.search.timed import insertion_bounds
 from models.timing import TIME_TOLERANCE, RouteTimes, Timing, route_times, wind_vector
 
 GOLDEN = Path(__file__).parent / "data" / "untimed_search_before_timing.json"

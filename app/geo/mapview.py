@@ -1,4 +1,4 @@
-"""A mission's map: one self-contained HTML page drawn with the vendored Leaflet (app/static/vendor/leaflet).
+"""A mission's map: one self-contained HTML page drawn with the vendored Leaflet (app/api/static/vendor/leaflet).
 
 :func:`map_html` renders a mission's GeoJSON FeatureCollection (:func:`app.geo.geojson.routes_geojson`,
 plus no-fly zones from :func:`app.geo.zones.zone_features`): each UAV's route in its own colour,

@@ -57,7 +57,7 @@ class _Learned(ABC):
 
     def solve(self, instance: Instance, time_limit: float, seed: int) -> Plan:
         """A feasible plan within about ``time_limit`` seconds: the planner's own in ``1 - polish`` of it, then
-        (``polish`` > 0) :func:`models.polish.polish_plan` in the time left."""
+        (``polish`` > 0) :func:`models.search.polish.polish_plan` in the time left."""
         return solve_polished(self._solve, instance, time_limit, seed, self.polish, self.name)
 
     @abstractmethod
@@ -99,7 +99,7 @@ class GreedyAllocPlanner(_Learned):
     virtual_agent
         ``False``: the virtual agent only where no UAV is feasible (for an allocator trained so).
     polish
-        Share of the time limit kept for :func:`models.polish.polish_plan` of the routes (0: the
+        Share of the time limit kept for :func:`models.search.polish.polish_plan` of the routes (0: the
         networks' own plan); polishing also gets the time the networks leave unused. The registry's
         names polish by default (:data:`models.planners.ALLOCATION_POLISH`, ``MCTS_POLISH``).
     """

@@ -163,8 +163,9 @@ def _insert(ctx: _Context, route: list[int], rng: np.random.Generator | None, no
         load += float(ctx.demand[cand[j]])
 
 
-def _two_opt(ctx: _Context, route: list[int]) -> tuple[list[int], bool]:
-    """Best-improvement 2-opt with fixed bases; returns the route and whether it got shorter."""
+def _shorten(ctx: _Context, route: list[int]) -> tuple[list[int], bool]:
+    """Reverse the most shortening stretch (the one 2-opt delta, :func:`models.search.reversal_deltas`) until
+    none shortens, the bases fixed; returns the route and whether it got shorter."""
     improved = False
     while len(route) >= 2:
         nodes = np.array([ctx.start, *route, ctx.end])
@@ -206,7 +207,7 @@ def _repair(state: _State, rng: np.random.Generator | None, noise: float) -> _St
     if state.ctx.timed and route and state.ctx.decayed_prize(route) is None:
         route = _timed_repair(state.ctx, route)
     route = _insert(state.ctx, route, rng, noise)
-    route, shorter = _two_opt(state.ctx, route)
+    route, shorter = _shorten(state.ctx, route)
     if shorter:
         route = _insert(state.ctx, route, rng, noise)
     return _State(state.ctx, tuple(route))

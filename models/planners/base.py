@@ -93,13 +93,13 @@ def solve_polished(
     name: str,
 ) -> Plan:  # fmt: skip
     """``own(instance, limit, seed)`` in ``1 - share`` of ``time_limit``, then (``share`` > 0) its routes
-    improved by :func:`models.polish.polish_plan` in what is left of the whole limit (less a margin): the
+    improved by :func:`models.search.polish.polish_plan` in what is left of the whole limit (less a margin): the
     plan labelled ``name`` with the whole wall time, never infeasible or worse than ``own``'s."""
     whole = Deadline(time_limit)
     plan = own(instance, time_limit * (1 - share), seed)
     left = whole.left() * _POLISH_SAFETY
     if share > 0 and left >= 1e-3 and any(plan.routes):
-        from ..polish import polish_plan
+        from ..search.polish import polish_plan
 
         plan = polish_plan(instance, plan, left, seed)
     return Plan(plan.routes, name, whole.elapsed())

@@ -43,9 +43,9 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..polish_timed import insertion_bounds
 from ..problem import TOLERANCE, Instance
 from ..search import detour
+from ..search.timed import insertion_bounds
 from ..timing import TIME_TOLERANCE, RouteTimes, route_times
 
 __all__ = ["exchange"]
@@ -265,7 +265,7 @@ class _Routes:
         """The best gain in J over route k as it is now (above ``threshold``, else -inf) of flying
         ``route`` (of ``length`` and ``load``, timed by ``times``) with u inserted, and u's position.
 
-        Its cheapest legs that may keep time (:func:`models.polish_timed.insertion_bounds`) are tried
+        Its cheapest legs that may keep time (:func:`models.search.timed.insertion_bounds`) are tried
         in order while their plain gain (u's prize undecayed, an upper bound) can beat the best so far."""
         ins, timing = self.ins, self.ins.timing
         assert self.value is not None and timing is not None

@@ -27,7 +27,7 @@ class AllocateThenRoute:
     time a router does not use passes to the next one. A :class:`BatchRouter`
     routes all UAVs in one call instead.
 
-    ``polish`` > 0 keeps that share of the time limit for :func:`models.polish.polish_plan`
+    ``polish`` > 0 keeps that share of the time limit for :func:`models.search.polish.polish_plan`
     after the routing (which may use the rest, and whatever the routing leaves unused);
     ``label`` names such a planner (e.g. ``kmeans+trans:polish=0.5``).
     """

@@ -24,7 +24,7 @@ length, rounded so that PyVRP is never ahead of the rule of :mod:`models.timing`
 endurance, and a decaying value as mutually exclusive tiers of copies (from ``tier_targets``
 targets on, whole prizes, the order left to the exact J). The last ``polish_share`` of the time
 (``decay_polish_share`` from ``tier_targets`` on) then improves the repaired plan in the exact decayed
-J (:func:`models.planners.relocate.improve`).
+J (:func:`models.search.relocate.improve`).
 Both models' ``ProblemData`` (whole prizes, then tiers) come from one build (one length matrix, one
 duration matrix per airspeed) counted inside the time limit, and the reordering of late routes
 and the post-optimisation stop with the clock: through the service at N = 1000, K = 20 (20
@@ -96,7 +96,7 @@ class PyVRPPlanner:
         loses at most one unit 1/s per arc. Must be positive.
     polish_share
         On a timed mission, the share of the time limit kept for the exact post-optimisation
-        (:func:`~models.planners.relocate.improve`), in [0, 1); unused without a timing.
+        (:func:`~models.search.relocate.improve`), in [0, 1); unused without a timing.
     decay_polish_share
         The same share for a decaying mission of ``tier_targets`` targets or more (one model of whole
         prizes, no tiers: the exact decayed J orders the routes and trades targets), in [0, 1). Measured
@@ -237,7 +237,7 @@ class PyVRPPlanner:
             routes[route.vehicle_type()] = tuple(clients if timed is None else timed.target[clients].tolist())
         if timed is None:
             return list(repair_routes(instance, routes))
-        from .relocate import improve, resequence, route_value
+        from ..search.relocate import improve, resequence, route_value
 
         # Each route that breaks the rule repaired as it is and reordered first; the better of the
         # two by its decayed prize less its length cost (a target is on one route only, so any mix

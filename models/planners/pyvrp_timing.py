@@ -25,9 +25,9 @@ window or a landing time PyVRP keeps is kept. (The roundings allow ``1e-6`` unit
 difference: PyVRP takes off as late as the windows allow, so that it waits as little as possible,
 while the rule takes off as soon as the first stop allows and waits airborne at later stops; a
 route with a wait after its first stop may then fit PyVRP's endurance but not the rule's. Each
-such route is first reordered (:func:`models.planners.relocate.resequence`: flown in reverse it
+such route is first reordered (:func:`models.search.relocate.resequence`: flown in reverse it
 often fits), then the repair (:func:`models.repair.repair_routes`), the judge, drops what still
-breaks the rule, and the exact post-optimisation (:func:`models.planners.relocate.improve`)
+breaks the rule, and the exact post-optimisation (:func:`models.search.relocate.improve`)
 refills the room.
 
 Decaying value as tiers

@@ -2,7 +2,7 @@
 docs work on a network without the internet.
 
 The assets are vendored from their npm packages with their licences beside them: swagger-ui-dist
-5.36.0 in ``app/static/vendor/swagger-ui`` (Apache-2.0) and redoc 2.5.4 in ``app/static/vendor/redoc`` (MIT);
+5.36.0 in ``app/api/static/vendor/swagger-ui`` (Apache-2.0) and redoc 2.5.4 in ``app/api/static/vendor/redoc`` (MIT);
 docs/service.md says how to refresh them. Neither page asks another host for anything (no CDN,
 no web fonts, no Swagger validator badge); both are served with a Content-Security-Policy that
 keeps the browser on this host (ReDoc's bundle links a logo at its vendor's CDN: the policy blocks

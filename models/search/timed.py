@@ -1,4 +1,4 @@
-"""Time in the local search: how the moves of :mod:`models.polish_moves` (and the exchange phase,
+"""Time in the local search: how the moves of :mod:`models.search.moves` (and the exchange phase,
 :mod:`models.planners.exchange`) meet a timed mission (issue 28, item 2).
 
 The plain moves score range, capacity and length; on a mission with ``instance.timing`` each
@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .polish_state import PolishState
-from .problem import TOLERANCE, Instance, route_length
-from .timing import RouteTimes
+from ..problem import TOLERANCE, Instance, route_length
+from ..timing import RouteTimes
+from .state import PolishState
 
 __all__ = [
     "TIMED_TRIES",

@@ -1,4 +1,4 @@
-"""The moves of route polishing (:mod:`models.polish`), each scored for every UAV of a plan at once.
+"""The moves of route polishing (:mod:`models.search.polish`), each scored for every UAV of a plan at once.
 
 * **2-opt** (within a route): reverse the segment x_i..x_j; the length changes by
   ``c(a, x_j) + c(x_i, b) - c(a, x_i) - c(x_j, b)`` with a, b the nodes before x_i and after x_j.
@@ -25,17 +25,20 @@ insertion by :meth:`models.timing.RouteTimes.insertion_value` (O(1) from the for
 -inf where a window or the endurance breaks), any other route by
 :func:`models.timing.route_times` (``feasible``). The prize term of J is then the decayed prize
 ``sum p_i f_i(t_i)`` of each route (``PolishState.value``), so a move that delays a decaying target
-pays for it. How the candidates are chosen and timed: :mod:`models.polish_timed`. Untimed missions
+pays for it. How the candidates are chosen and timed: :mod:`models.search.timed`. Untimed missions
 take exactly the moves they took before. The routes being polished and their loads, lengths and
-decayed prizes: :class:`models.polish_state.PolishState` (importable from here too).
+decayed prizes: :class:`models.search.state.PolishState` (importable from here too).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .polish_state import PolishState
-from .polish_timed import (
+from ..problem import TOLERANCE, Instance, route_length
+from ..timing import TIME_TOLERANCE
+from .insertion import detour, removal_deltas
+from .state import PolishState
+from .timed import (
     TIMED_TRIES,
     apply_best_timed,
     best_timed_insertion,
@@ -43,9 +46,7 @@ from .polish_timed import (
     decayed_fractions,
     padded_bounds,
 )
-from .problem import TOLERANCE, Instance, route_length
-from .search import detour, removal_deltas, reversal_deltas
-from .timing import TIME_TOLERANCE
+from .two_opt import reversal_deltas
 
 __all__ = ["EPS", "PolishState", "insert", "or_opt", "remove", "swap", "two_opt"]
 

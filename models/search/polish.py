@@ -2,7 +2,7 @@
 
 :func:`polish_plan` takes a feasible plan (e.g. the learned router's) and
 
-1. **descends**: applies the moves of :mod:`models.polish_moves` (2-opt and
+1. **descends**: applies the moves of :mod:`models.search.moves` (2-opt and
    or-opt within routes, insertion of unserved targets that still fit, swaps
    of a served target for an unserved one, removal of targets that cost more
    than they bring), each scored for every UAV at once, until none improves
@@ -18,7 +18,7 @@
    input, the input plan is returned.
 
 On a timed mission (``instance.timing``) every move is also checked in time and J counts the
-decayed prizes (:mod:`models.polish_moves`), so no step breaks a window or the endurance.
+decayed prizes (:mod:`models.search.moves`), so no step breaks a window or the endurance.
 
 The moves never accept a worse route, so step 1 alone is deterministic; the
 perturbations draw from ``numpy.random.default_rng(seed)``, and with
@@ -33,8 +33,8 @@ import time
 
 import numpy as np
 
-from .polish_moves import EPS, PolishState, insert, or_opt, remove, swap, two_opt
-from .problem import Instance, Plan, evaluate, violations
+from ..problem import Instance, Plan, evaluate, violations
+from .moves import EPS, PolishState, insert, or_opt, remove, swap, two_opt
 
 __all__ = ["polish_plan"]
 

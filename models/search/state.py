@@ -1,9 +1,9 @@
-"""The state of route polishing (:mod:`models.polish`): the routes being improved, with each UAV's
+"""The state of route polishing (:mod:`models.search.polish`): the routes being improved, with each UAV's
 load, length and, on a timed mission, decayed prize, kept up to date as the moves of
-:mod:`models.polish_moves` change them.
+:mod:`models.search.moves` change them.
 
-It lives apart from the moves so that the imports run one way: :mod:`models.polish_moves` imports
-its time checks, :mod:`models.polish_timed`, and both import this module, which imports neither.
+It lives apart from the moves so that the imports run one way: :mod:`models.search.moves` imports
+its time checks, :mod:`models.search.timed`, and both import this module, which imports neither.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .problem import TOLERANCE, Instance, route_length
-from .timing import RouteTimes, route_times
+from ..problem import TOLERANCE, Instance, route_length
+from ..timing import RouteTimes, route_times
 
 __all__ = ["PolishState"]
 

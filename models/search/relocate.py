@@ -27,8 +27,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..problem import TOLERANCE, Instance, route_length
-from ..search import insertion_deltas, reversal_deltas
 from ..timing import RouteClock, RouteTimes, insertion_table, route_times, travel_minutes, value_fraction
+from .insertion import insertion_deltas
+from .two_opt import reversal_deltas
 
 __all__ = ["improve", "lateness", "resequence", "route_value"]
 
