@@ -75,16 +75,16 @@ def test_only_untimed_prize_only_range_bound_missions_count_as_the_chao_kind(cha
     assert not prize_only_range_bound(replace(timed, alpha=0.0, capacity=timed.capacity * 1e6))
 
 
-def _searches(monkeypatch) -> list[tuple[int | None, float | None, bool]]:
-    """Record each PyVRP search auto starts (restart_after, max_penalty, warm-started) and answer
-    it with an empty plan, so that the construction's plan is the one returned."""
+def _searches(monkeypatch) -> list[tuple[int | None, int | None, float | None, bool]]:
+    """Record each PyVRP search auto starts (restart_after, max_perturbations, max_penalty,
+    warm-started) and answer it with an empty plan, so that the construction's plan is the one returned."""
     from models.planners.pyvrp_planner import PyVRPPlanner
     from models.problem import Plan
 
-    started: list[tuple[int | None, float | None, bool]] = []
+    started: list[tuple[int | None, int | None, float | None, bool]] = []
 
     def solve(self, instance, time_limit, seed, initial=None):
-        started.append((self.restart_after, self.max_penalty, initial is not None))
+        started.append((self.restart_after, self.max_perturbations, self.max_penalty, initial is not None))
         return Plan.empty(instance, self.name, 0.0)
 
     monkeypatch.setattr(PyVRPPlanner, "solve", solve)
@@ -92,12 +92,14 @@ def _searches(monkeypatch) -> list[tuple[int | None, float | None, bool]]:
 
 
 def test_a_chao_kind_mission_gets_restarts_and_a_strict_second_search(monkeypatch, chao_dir):
-    """On a prize-only, range-bound mission auto runs a cold search with restarts, a cold search
-    with the same restarts and the higher penalty cap, then the warm continuation with restarts."""
+    """On a prize-only, range-bound mission auto runs a cold search with restarts and larger
+    perturbations, a cold search with the same and the higher penalty cap, then the warm
+    continuation with the restarts and perturbations."""
     started = _searches(monkeypatch)
     instance = read_chao(chao_dir / "instances" / "p4.3.b.txt")
-    plan = AutoPlanner(restart_after=700, strict_penalty=3e6).solve(instance, 2.0, 0)
-    assert started == [(700, None, False), (700, 3e6, False), (700, None, True)]
+    plan = AutoPlanner(restart_after=700, max_perturbations=40, strict_penalty=3e6).solve(instance, 2.0, 0)
+    assert started == [(700, 40, None, False), (700, 40, 3e6, False), (700, 40, None, True)]
+    assert AutoPlanner().max_perturbations == 50  # the shipped setting (docs/benchmarks.md)
     assert plan.routes == CheapestInsertionPlanner().solve(instance, 2.0, 0).routes
 
 
@@ -107,19 +109,21 @@ def test_other_missions_keep_pyvrps_own_settings(monkeypatch, regime):
     auto runs one cold search and the warm continuation, both with PyVRP's settings."""
     started = _searches(monkeypatch)
     AutoPlanner().solve(regime_set(regime, 120, 4, 1, seed=11)[0], 2.0, 0)
-    assert started == [(None, None, False), (None, None, True)]
+    assert started == [(None, None, None, False), (None, None, None, True)]
 
 
 def test_pyvrp_gets_the_restarts_and_the_penalty_cap_it_is_given():
-    """PyVRPPlanner's restart_after and max_penalty reach PyVRP's SolveParams; unset, PyVRP's own
-    defaults are used (the ``pyvrp`` reference keeps them)."""
+    """PyVRPPlanner's restart_after, max_penalty and max_perturbations reach PyVRP's SolveParams;
+    unset, PyVRP's own defaults are used (the ``pyvrp`` reference keeps them)."""
     import pyvrp
 
     from models.planners.pyvrp_planner import PyVRPPlanner
 
-    params = PyVRPPlanner(restart_after=1000, max_penalty=1e7)._params(pyvrp)
+    params = PyVRPPlanner(restart_after=1000, max_penalty=1e7, max_perturbations=50)._params(pyvrp)
     assert params.ils.num_iters_no_improvement == 1000
     assert params.penalty.max_penalty == 1e7
+    assert params.perturbation.max_perturbations == 50
+    assert params.perturbation.min_perturbations == pyvrp.SolveParams().perturbation.min_perturbations
     assert PyVRPPlanner()._params(pyvrp) == pyvrp.SolveParams()
     assert get_planner("pyvrp")._params(pyvrp) == pyvrp.SolveParams()
 
@@ -128,6 +132,7 @@ def test_pyvrp_gets_the_restarts_and_the_penalty_cap_it_is_given():
     ("options", "message"),
     [
         ({"restart_after": 0}, "restart_after must be >= 1"),
+        ({"max_perturbations": 0}, "max_perturbations must be >= 1"),
         ({"strict_penalty": 0.0}, "strict_penalty must be positive"),
         ({"strict_penalty": float("inf")}, "strict_penalty must be positive"),
     ],

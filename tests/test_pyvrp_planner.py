@@ -122,10 +122,16 @@ def test_no_targets_gives_the_empty_plan():
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("max_iterations", -1), ("distance_scale", 0.0), ("distance_scale", -1e5), ("distance_scale", math.inf)],
+    [
+        ("max_iterations", -1),
+        ("distance_scale", 0.0),
+        ("distance_scale", -1e5),
+        ("distance_scale", math.inf),
+        ("max_perturbations", 0),
+    ],
 )
 def test_invalid_parameters_are_rejected(field, value):
-    """Negative iteration limits and non-positive or infinite scales raise ValueError."""
+    """Negative iteration limits, non-positive or infinite scales and perturbations of no client raise ValueError."""
     with pytest.raises(ValueError, match=field):
         PyVRPPlanner(**{field: value})
 

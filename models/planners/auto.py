@@ -7,9 +7,9 @@ Small missions (below ``large_targets`` targets) get a portfolio run in turn:
 2. **Cold searches**: PyVRP on the whole mission from its own start (a random solution improved by
    one local search), with PyVRP's own settings. On a prize-only mission whose payload cannot bind
    (alpha = 0, untimed: the Chao files; :func:`prize_only_range_bound`) two of them: one that goes
-   back to its best solution after ``restart_after`` iterations without a new one, and one with
-   the same restarts whose penalty on excess distance may grow to ``strict_penalty`` (PyVRP's cap
-   is 1e5).
+   back to its best solution after ``restart_after`` iterations without a new one and perturbs up
+   to ``max_perturbations`` clients at a time, and one with the same whose penalty on excess
+   distance may grow to ``strict_penalty`` (PyVRP's cap is 1e5).
 3. **Continuation**: PyVRP again (with the restarts on such a mission), warm-started
    (``initial``) from the best plan so far by J. Each search, the continuation included, gets an
    equal share of the time left when it starts.
@@ -35,7 +35,10 @@ cost J (five missions each, one run, the sum of J with PyVRP's settings / with t
 the strict search / ``pyvrp``): ``alpha0`` N = 300, K = 6, 5 s 746.05 / 744.56 / 744.33;
 ``paper`` N = 200, K = 6, 10 s 712.94 / 711.09 / 711.93; ``light`` N = 200 at 10 s and N = 300 at
 5 s, K = 6, 2234.30 / 2231.39 / 2231.27. Where alpha > 0 the prize weight is 1 / alpha, and a
-route too long never pays.
+route too long never pays. Perturbations of up to 50 clients (PyVRP's default 25): on the 48 files
+the searches above missed in an all-files run, rerun alike, the best known value matched on 21
+(mean gap 0.46 %) against 10 (0.61 %) without them, 9 (0.71 %) with up to 100; on all 387 files
+350 matched against 337, mean gap 0.114 % against 0.146 % (docs/benchmarks.md).
 
 Large missions (from ``large_targets`` on) go to the decomposition planner
 (:mod:`models.planners.decompose`) when the fleet's payload binds (the targets' demands add up
@@ -112,6 +115,10 @@ class AutoPlanner:
         iterations without a new best after which PyVRP's iterated local search goes back to its
         best solution
         (:attr:`~models.planners.pyvrp_planner.PyVRPPlanner.restart_after`); ``None``: PyVRP's default.
+    max_perturbations
+        On such a mission, the most clients one perturbation of the searches' iterated local search
+        removes or inserts (:attr:`~models.planners.pyvrp_planner.PyVRPPlanner.max_perturbations`);
+        ``None``: PyVRP's default (25).
     strict_penalty
         On such a mission, the cap on PyVRP's penalty per unit of excess distance or load of a
         second cold search (:attr:`~models.planners.pyvrp_planner.PyVRPPlanner.max_penalty`);
@@ -134,6 +141,7 @@ class AutoPlanner:
     whole_targets: int = 3000
     construction_share: float = 0.2
     restart_after: int | None = 1000
+    max_perturbations: int | None = 50
     strict_penalty: float | None = 1e7
     iterations: int | None = None
     workers: int = 1
@@ -150,6 +158,8 @@ class AutoPlanner:
             raise ValueError("workers must be >= 1.")
         if self.restart_after is not None and self.restart_after < 1:
             raise ValueError("restart_after must be >= 1 (or None).")
+        if self.max_perturbations is not None and self.max_perturbations < 1:
+            raise ValueError("max_perturbations must be >= 1 (or None).")
         if self.strict_penalty is not None and not (math.isfinite(self.strict_penalty) and self.strict_penalty > 0):
             raise ValueError("strict_penalty must be positive and finite (or None).")
 
@@ -180,7 +190,7 @@ class AutoPlanner:
         search = PyVRPPlanner(max_iterations=self.iterations)
         colds: tuple[PyVRPPlanner, ...] = (search,)
         if prize_only_range_bound(instance):  # see the module docstring: restarts, and a strict second search
-            search = replace(search, restart_after=self.restart_after)
+            search = replace(search, restart_after=self.restart_after, max_perturbations=self.max_perturbations)
             strict = () if self.strict_penalty is None else (replace(search, max_penalty=self.strict_penalty),)
             colds = (search, *strict)
 

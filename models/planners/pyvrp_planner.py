@@ -117,10 +117,13 @@ class PyVRPPlanner:
         Cap on PyVRP's penalty per unit of excess distance or load (its ``max_penalty``); ``None``:
         PyVRP's default (1e5). A higher cap keeps the search nearer the feasible region where large
         prizes would otherwise pay for a slightly too long route (Chao files). Must be positive.
+    max_perturbations
+        Most clients one perturbation of the iterated local search removes or inserts (PyVRP's
+        ``PerturbationParams.max_perturbations``); ``None``: PyVRP's default (25). Must be >= 1.
 
     ``pyvrp`` in the registry keeps PyVRP's own settings: it is the reference that ``auto`` is
-    measured against. ``auto`` sets ``restart_after`` and ``max_penalty`` for its small-mission
-    searches (:mod:`models.planners.auto`).
+    measured against. ``auto`` sets ``restart_after``, ``max_penalty`` and ``max_perturbations`` for
+    its small-mission searches (:mod:`models.planners.auto`).
     """
 
     name: str = "pyvrp"
@@ -131,6 +134,7 @@ class PyVRPPlanner:
     tier_targets: int = 200
     restart_after: int | None = None
     max_penalty: float | None = None
+    max_perturbations: int | None = None
 
     def __post_init__(self) -> None:
         if self.max_iterations is not None and self.max_iterations < 0:
@@ -146,6 +150,8 @@ class PyVRPPlanner:
             raise ValueError("restart_after must be >= 1 (or None).")
         if self.max_penalty is not None and not (math.isfinite(self.max_penalty) and self.max_penalty > 0):
             raise ValueError("max_penalty must be positive and finite (or None).")
+        if self.max_perturbations is not None and self.max_perturbations < 1:
+            raise ValueError("max_perturbations must be >= 1 (or None).")
 
     def solve(self, instance: Instance, time_limit: float, seed: int, initial: Plan | None = None) -> Plan:
         """A feasible plan within ``time_limit`` seconds (wall clock, set-up included).
@@ -259,15 +265,19 @@ class PyVRPPlanner:
         return list(improve(instance, routes, until))
 
     def _params(self, pyvrp):
-        """PyVRP's ``SolveParams``: its defaults but for ``restart_after`` and ``max_penalty``."""
+        """PyVRP's ``SolveParams``: its defaults but for ``restart_after``, ``max_penalty`` and
+        ``max_perturbations``."""
         from pyvrp.IteratedLocalSearch import IteratedLocalSearchParams
         from pyvrp.PenaltyManager import PenaltyParams
+        from pyvrp.search import PerturbationParams
 
         settings = {}
         if self.restart_after is not None:
             settings["ils"] = IteratedLocalSearchParams(num_iters_no_improvement=self.restart_after)
         if self.max_penalty is not None:
             settings["penalty"] = PenaltyParams(max_penalty=self.max_penalty)
+        if self.max_perturbations is not None:
+            settings["perturbation"] = PerturbationParams(max_perturbations=self.max_perturbations)
         return pyvrp.SolveParams(**settings)
 
     # -- model building ----------------------------------------------------------
