@@ -99,8 +99,20 @@ def test_a_chao_kind_mission_gets_restarts_and_a_strict_second_search(monkeypatc
     instance = read_chao(chao_dir / "instances" / "p4.3.b.txt")
     plan = AutoPlanner(restart_after=700, max_perturbations=40, strict_penalty=3e6).solve(instance, 2.0, 0)
     assert started == [(700, 40, None, False), (700, 40, 3e6, False), (700, 40, None, True)]
-    assert AutoPlanner().max_perturbations == 50  # the shipped setting (docs/benchmarks.md)
     assert plan.routes == CheapestInsertionPlanner().solve(instance, 2.0, 0).routes
+    assert AutoPlanner().max_perturbations == 50  # the shipped setting (docs/benchmarks.md)
+
+
+def test_the_larger_perturbations_wait_for_long_routes(monkeypatch, chao_dir):
+    """Below ``perturb_from`` targets per UAV (p4.3.b: 98 targets, 3 UAVs, about 33 each) the
+    searches keep PyVRP's perturbations, and get the larger ones from there on."""
+    started = _searches(monkeypatch)
+    instance = read_chao(chao_dir / "instances" / "p4.3.b.txt")
+    AutoPlanner(perturb_from=40.0).solve(instance, 2.0, 0)
+    assert [search[1] for search in started] == [None, None, None]
+    started.clear()
+    AutoPlanner(perturb_from=30.0).solve(instance, 2.0, 0)
+    assert [search[1] for search in started] == [50, 50, 50]
 
 
 @pytest.mark.parametrize("regime", ["paper", "light", "alpha0"])
@@ -133,6 +145,7 @@ def test_pyvrp_gets_the_restarts_and_the_penalty_cap_it_is_given():
     [
         ({"restart_after": 0}, "restart_after must be >= 1"),
         ({"max_perturbations": 0}, "max_perturbations must be >= 1"),
+        ({"perturb_from": -1.0}, "perturb_from must be >= 0"),
         ({"strict_penalty": 0.0}, "strict_penalty must be positive"),
         ({"strict_penalty": float("inf")}, "strict_penalty must be positive"),
     ],

@@ -7,9 +7,10 @@ Small missions (below ``large_targets`` targets) get a portfolio run in turn:
 2. **Cold searches**: PyVRP on the whole mission from its own start (a random solution improved by
    one local search), with PyVRP's own settings. On a prize-only mission whose payload cannot bind
    (alpha = 0, untimed: the Chao files; :func:`prize_only_range_bound`) two of them: one that goes
-   back to its best solution after ``restart_after`` iterations without a new one and perturbs up
-   to ``max_perturbations`` clients at a time, and one with the same whose penalty on excess
-   distance may grow to ``strict_penalty`` (PyVRP's cap is 1e5).
+   back to its best solution after ``restart_after`` iterations without a new one (and, with at
+   least ``perturb_from`` targets per UAV, perturbs up to ``max_perturbations`` clients at a time),
+   and one with the same whose penalty on excess distance may grow to ``strict_penalty`` (PyVRP's
+   cap is 1e5).
 3. **Continuation**: PyVRP again (with the restarts on such a mission), warm-started
    (``initial``) from the best plan so far by J. Each search, the continuation included, gets an
    equal share of the time left when it starts.
@@ -38,7 +39,10 @@ the strict search / ``pyvrp``): ``alpha0`` N = 300, K = 6, 5 s 746.05 / 744.56 /
 route too long never pays. Perturbations of up to 50 clients (PyVRP's default 25): on the 48 files
 the searches above missed in an all-files run, rerun alike, the best known value matched on 21
 (mean gap 0.46 %) against 10 (0.61 %) without them, 9 (0.71 %) with up to 100; on all 387 files
-350 matched against 337, mean gap 0.114 % against 0.146 % (docs/benchmarks.md).
+350 matched against 337, mean gap 0.114 % against 0.146 %. But on one ``alpha0`` mission of 100
+targets and 6 UAVs (17 a UAV) they lost 0.8 % in two runs of three (90.59 and 90.67 against
+91.33), so they apply from 20 targets per UAV: on the Chao files, composed from the two all-files
+runs, 348 matched, mean gap 0.117 % (docs/benchmarks.md).
 
 Large missions (from ``large_targets`` on) go to the decomposition planner
 (:mod:`models.planners.decompose`) when the fleet's payload binds (the targets' demands add up
@@ -116,9 +120,12 @@ class AutoPlanner:
         best solution
         (:attr:`~models.planners.pyvrp_planner.PyVRPPlanner.restart_after`); ``None``: PyVRP's default.
     max_perturbations
-        On such a mission, the most clients one perturbation of the searches' iterated local search
-        removes or inserts (:attr:`~models.planners.pyvrp_planner.PyVRPPlanner.max_perturbations`);
-        ``None``: PyVRP's default (25).
+        On such a mission with at least ``perturb_from`` targets per UAV (long routes), the most
+        clients one perturbation of the searches' iterated local search removes or inserts
+        (:attr:`~models.planners.pyvrp_planner.PyVRPPlanner.max_perturbations`); ``None``, or
+        fewer targets per UAV: PyVRP's default (25).
+    perturb_from
+        Targets per UAV (N / K) from which ``max_perturbations`` applies. Must be >= 0.
     strict_penalty
         On such a mission, the cap on PyVRP's penalty per unit of excess distance or load of a
         second cold search (:attr:`~models.planners.pyvrp_planner.PyVRPPlanner.max_penalty`);
@@ -142,6 +149,7 @@ class AutoPlanner:
     construction_share: float = 0.2
     restart_after: int | None = 1000
     max_perturbations: int | None = 50
+    perturb_from: float = 20.0
     strict_penalty: float | None = 1e7
     iterations: int | None = None
     workers: int = 1
@@ -160,6 +168,8 @@ class AutoPlanner:
             raise ValueError("restart_after must be >= 1 (or None).")
         if self.max_perturbations is not None and self.max_perturbations < 1:
             raise ValueError("max_perturbations must be >= 1 (or None).")
+        if not (math.isfinite(self.perturb_from) and self.perturb_from >= 0):
+            raise ValueError("perturb_from must be >= 0 and finite.")
         if self.strict_penalty is not None and not (math.isfinite(self.strict_penalty) and self.strict_penalty > 0):
             raise ValueError("strict_penalty must be positive and finite (or None).")
 
@@ -190,7 +200,9 @@ class AutoPlanner:
         search = PyVRPPlanner(max_iterations=self.iterations)
         colds: tuple[PyVRPPlanner, ...] = (search,)
         if prize_only_range_bound(instance):  # see the module docstring: restarts, and a strict second search
-            search = replace(search, restart_after=self.restart_after, max_perturbations=self.max_perturbations)
+            long_routes = instance.num_targets >= self.perturb_from * instance.num_uavs
+            perturbations = self.max_perturbations if long_routes else None
+            search = replace(search, restart_after=self.restart_after, max_perturbations=perturbations)
             strict = () if self.strict_penalty is None else (replace(search, max_penalty=self.strict_penalty),)
             colds = (search, *strict)
 
