@@ -272,6 +272,27 @@ def test_chao_gap_per_instance_and_by_set():
     ]
 
 
+def test_chao_summary_without_the_suspect_rows():
+    """Suspect instances (BKS in doubt) that ran get an overall row without them; the others stay as they were."""
+    bks = {"p1.2.a": 0.0, "p1.2.b": 15.0, "p2.3.c": 20.0}
+    markdown, rows = chao_table(chao_records(), bks, suspect={"p1.2.b", "p7.4.t"})
+    summary = {(r["set"], r["planner"]): r for r in rows if r["row"] == "summary"}
+    apart = summary["all but suspect", "X"]
+    assert (apart["instances"], apart["matched"], apart["max_gap_pct"]) == (2, 2, 0.0)  # p1.2.b's 20 % left out
+    assert summary["all", "X"]["instances"] == 3 and summary["all", "X"]["max_gap_pct"] == pytest.approx(20.0)
+    assert "all but suspect: without the 1 instance(s) whose BKS is in doubt: p1.2.b" in markdown
+    _, rows = chao_table(chao_records(), bks, suspect={"p7.4.t"})  # none of them ran: no such row
+    assert not [r for r in rows if r.get("set") == "all but suspect"]
+
+
+def test_shipped_suspect_rows(chao_dir):
+    """benchmarks/top_chao/suspect.csv names the three rows of issue 26 and the three with published evidence."""
+    from models.bench.runs import read_suspect
+
+    assert read_suspect(chao_dir / "suspect.csv") == {"p1.3.h", "p5.3.e", "p5.3.f", "p1.3.o", "p2.3.h", "p6.4.k"}
+    assert read_suspect(chao_dir / "absent.csv") == frozenset()
+
+
 def test_chao_notes_prize_above_bks_and_missing_bks():
     """A prize above the BKS and an instance without a BKS are both noted."""
     markdown, _ = chao_table(chao_records(), {"p1.2.a": 0.0, "p1.2.b": 15.0, "p2.3.c": 20.0})

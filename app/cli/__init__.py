@@ -133,8 +133,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--bks",
-        help="reference values for --chao (default benchmarks/top_chao/bks.csv) or for --toptw "
-        "(instance,uavs,prize; default benchmarks/toptw/opt_m1.csv)",
+        help="reference values for --chao (default benchmarks/top_chao/bks.csv; a suspect.csv beside it lists "
+        "the rows in doubt, summarised apart as well) or for --toptw (instance,uavs,prize; default "
+        "benchmarks/toptw/opt_m1.csv)",
     )
     p.add_argument(
         "--time-limit", type=positive_float, default=3.0, help="seconds per run of planners without @S (default 3)"

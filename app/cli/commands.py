@@ -179,7 +179,9 @@ def cmd_bench(args) -> None:
         records += runs.run(names, instances, set_of, limit, args.seed, jobs=args.jobs)
     if args.chao:
         bks_path = Path(args.bks) if args.bks else CHAO_DIR / "bks.csv"
-        markdown, rows = tables.chao_table(records, runs.read_bks(bks_path))
+        # The rows in doubt beside the BKS table (benchmarks/top_chao/suspect.csv), if there are any.
+        suspect = runs.read_suspect(bks_path.parent / "suspect.csv")
+        markdown, rows = tables.chao_table(records, runs.read_bks(bks_path), suspect)
     else:
         markdown, rows = tables.factorial_table(records, args.pairs)
     header = f"Command: `uavplan {args.command_line}`\n\n"

@@ -31,6 +31,7 @@ __all__ = [
     "one_thread_per_worker",
     "read_bks",
     "read_records",
+    "read_suspect",
     "run",
     "score",
     "warm_up_once",
@@ -250,6 +251,19 @@ def read_bks(path) -> dict[str, float]:
         if reader.fieldnames is None or not {"instance", "bks"} <= set(reader.fieldnames):
             raise ValueError(f"{path}: expected the columns 'instance' and 'bks'.")
         return {row["instance"]: float(row["bks"]) for row in reader}
+
+
+def read_suspect(path) -> frozenset[str]:
+    """The instances of a CSV with an ``instance`` column (e.g. ``benchmarks/top_chao/suspect.csv``:
+    rows of the BKS table whose value is in doubt); an absent file gives none."""
+    path = Path(path)
+    if not path.exists():
+        return frozenset()
+    with path.open(newline="") as handle:
+        reader = csv.DictReader(handle)
+        if reader.fieldnames is None or "instance" not in reader.fieldnames:
+            raise ValueError(f"{path}: expected the column 'instance'.")
+        return frozenset(row["instance"] for row in reader)
 
 
 def write_csv(rows: Iterable[Mapping | Record], path) -> None:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -193,6 +193,10 @@ def factorial_table(records: Iterable, pairs: Sequence[tuple[str, str]] = ()) ->
 
 
 # -- Chao TOP benchmark ------------------------------------------------------------
+#: The set of the summary row without the suspect instances.
+_SUSPECT_APART = "all but suspect"
+
+
 def _gap_summary(runs: list[dict]) -> dict:
     """The mean and largest finite ``gap_pct`` of ``runs`` (NaN when none is finite) and how many
     runs matched their reference (gap <= ``TOLERANCE``): the gap columns of every summary row."""
@@ -217,13 +221,15 @@ def _chao_summary(set_name: str, planner: str, runs: list[dict]) -> dict:
     }
 
 
-def chao_table(records: Iterable, bks: Mapping[str, float]) -> tuple[str, list[dict]]:
+def chao_table(records: Iterable, bks: Mapping[str, float], suspect: Collection[str] = ()) -> tuple[str, list[dict]]:
     """Gap to the best known solution (BKS) on the Chao TOP benchmark.
 
     Each run's gap is ``(bks - prize) / bks * 100`` (:func:`bks_gap`; 0 when
     both are 0). The summary gives, per set (``p1``..``p7``, from the records'
     ``set_name``) and overall, each planner's mean and largest gap, how many
-    instances it matched (prize >= BKS), and its feasible runs and mean time.
+    instances it matched (prize >= BKS), and its feasible runs and mean time;
+    with ``suspect`` instances (BKS values in doubt) that ran, also overall
+    without them (set ``"all but suspect"``).
     The notes list runs without a BKS (left out of the means), infeasible
     runs, and prizes above the BKS (a newer BKS matched, if feasible).
 
@@ -235,9 +241,10 @@ def chao_table(records: Iterable, bks: Mapping[str, float]) -> tuple[str, list[d
         ``row="instance"`` rows (set, instance, planner, prize, bks, gap_pct,
         feasible, wall_s) and ``row="summary"`` rows (set, planner, instances,
         mean_gap_pct, max_gap_pct, matched, feasible, time_s; set ``"all"``
-        for the overall line).
+        for the overall line, ``"all but suspect"`` for the one without ``suspect``).
     """
     records = list(records)
+    apart = _SUSPECT_APART
     planners = _ordered(r.planner for r in records)
     order = {name: i for i, name in enumerate(planners)}
     records.sort(key=lambda r: (_natural(r.instance), order[r.planner]))
@@ -274,6 +281,9 @@ def chao_table(records: Iterable, bks: Mapping[str, float]) -> tuple[str, list[d
         for s in [*sets, "all"]
         for p in planners
     }
+    if any(row["instance"] in suspect for row in runs):
+        for p in planners:
+            groups[apart, p] = [row for row in groups["all", p] if row["instance"] not in suspect]
     summary = [_chao_summary(s, p, group) for (s, p), group in groups.items() if group]
     header = ["Set", "Planner", "Instances", "Mean gap %", "Max gap %", "BKS matched", "Feasible", "Time (s)"]
     lines = [
@@ -302,6 +312,9 @@ def chao_table(records: Iterable, bks: Mapping[str, float]) -> tuple[str, list[d
             line += [_num(run["prize"], 0), _num(run["gap_pct"])] if run else ["", ""]
         lines.append(line)
     blocks.append("### Per instance\n\n" + markdown_table(header, lines))
+    ran = sorted({row["instance"] for row in runs} & set(suspect), key=_natural)
+    if ran:
+        notes.append(f"{apart}: without the {len(ran)} instance(s) whose BKS is in doubt: {', '.join(ran)}")
     if notes:
         blocks.append("### Notes\n\n" + "\n".join(f"- {note}" for note in notes))
     return "\n\n".join(blocks) + "\n", [*runs, *summary]
