@@ -244,7 +244,6 @@ def chao_table(records: Iterable, bks: Mapping[str, float], suspect: Collection[
         for the overall line, ``"all but suspect"`` for the one without ``suspect``).
     """
     records = list(records)
-    apart = _SUSPECT_APART
     planners = _ordered(r.planner for r in records)
     order = {name: i for i, name in enumerate(planners)}
     records.sort(key=lambda r: (_natural(r.instance), order[r.planner]))
@@ -281,9 +280,10 @@ def chao_table(records: Iterable, bks: Mapping[str, float], suspect: Collection[
         for s in [*sets, "all"]
         for p in planners
     }
-    if any(row["instance"] in suspect for row in runs):
+    ran = sorted({row["instance"] for row in runs} & set(suspect), key=_natural)  # suspect instances that ran
+    if ran:
         for p in planners:
-            groups[apart, p] = [row for row in groups["all", p] if row["instance"] not in suspect]
+            groups[_SUSPECT_APART, p] = [row for row in groups["all", p] if row["instance"] not in suspect]
     summary = [_chao_summary(s, p, group) for (s, p), group in groups.items() if group]
     header = ["Set", "Planner", "Instances", "Mean gap %", "Max gap %", "BKS matched", "Feasible", "Time (s)"]
     lines = [
@@ -312,9 +312,8 @@ def chao_table(records: Iterable, bks: Mapping[str, float], suspect: Collection[
             line += [_num(run["prize"], 0), _num(run["gap_pct"])] if run else ["", ""]
         lines.append(line)
     blocks.append("### Per instance\n\n" + markdown_table(header, lines))
-    ran = sorted({row["instance"] for row in runs} & set(suspect), key=_natural)
     if ran:
-        notes.append(f"{apart}: without the {len(ran)} instance(s) whose BKS is in doubt: {', '.join(ran)}")
+        notes.append(f"{_SUSPECT_APART}: without the {len(ran)} instance(s) whose BKS is in doubt: {', '.join(ran)}")
     if notes:
         blocks.append("### Notes\n\n" + "\n".join(f"- {note}" for note in notes))
     return "\n\n".join(blocks) + "\n", [*runs, *summary]
