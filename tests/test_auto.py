@@ -75,17 +75,20 @@ def test_only_untimed_prize_only_range_bound_missions_count_as_the_chao_kind(cha
     assert not prize_only_range_bound(replace(timed, alpha=0.0, capacity=timed.capacity * 1e6))
 
 
-def _searches(monkeypatch) -> list[tuple[int | None, int | None, float | None, bool]]:
+def _searches(monkeypatch, answer=None, floors=None) -> list[tuple[int | None, int | None, float | None, bool]]:
     """Record each PyVRP search auto starts (restart_after, max_perturbations, max_penalty,
-    warm-started) and answer it with an empty plan, so that the construction's plan is the one returned."""
+    warm-started) and answer it with ``answer(instance)`` (by default an empty plan, so that the
+    construction's plan is the one returned); ``floors``, a list, collects each search's floor."""
     from models.planners.pyvrp_planner import PyVRPPlanner
     from models.problem import Plan
 
     started: list[tuple[int | None, int | None, float | None, bool]] = []
+    started_floors: list[Plan | None] = [] if floors is None else floors
 
-    def solve(self, instance, time_limit, seed, initial=None):
+    def solve(self, instance, time_limit, seed, initial=None, floor=None):
         started.append((self.restart_after, self.max_perturbations, self.max_penalty, initial is not None))
-        return Plan.empty(instance, self.name, 0.0)
+        started_floors.append(floor)
+        return Plan.empty(instance, self.name, 0.0) if answer is None else answer(instance)
 
     monkeypatch.setattr(PyVRPPlanner, "solve", solve)
     return started
@@ -101,6 +104,9 @@ def test_a_chao_kind_mission_gets_restarts_and_a_strict_second_search(monkeypatc
     assert started == [(700, 40, None, False), (700, 40, 3e6, False), (700, 40, None, True)]
     assert plan.routes == CheapestInsertionPlanner().solve(instance, 2.0, 0).routes
     assert AutoPlanner().max_perturbations == 50  # the shipped setting (docs/benchmarks.md)
+    started.clear()
+    AutoPlanner(restart_after=700, max_perturbations=40, extra_colds=1).solve(instance, 2.0, 0)
+    assert started == [(700, 40, None, False), (700, 40, 1e7, False), (700, 40, None, False), (700, 40, None, True)]
 
 
 def test_the_larger_perturbations_wait_for_long_routes(monkeypatch, chao_dir):
@@ -118,10 +124,32 @@ def test_the_larger_perturbations_wait_for_long_routes(monkeypatch, chao_dir):
 @pytest.mark.parametrize("regime", ["paper", "light", "alpha0"])
 def test_other_missions_keep_pyvrps_own_settings(monkeypatch, regime):
     """Elsewhere (here alpha = 0.01, or alpha = 0 with a payload that binds: 120 targets, 4 UAVs)
-    auto runs one cold search and the warm continuation, both with PyVRP's settings."""
-    started = _searches(monkeypatch)
-    AutoPlanner().solve(regime_set(regime, 120, 4, 1, seed=11)[0], 2.0, 0)
+    auto runs one cold search with PyVRP's settings and the construction's plan as its floor; a
+    search that returns no better than the construction has collapsed, and the warm continuation
+    (PyVRP's settings too) goes on from the better plan."""
+    floors = []
+    started = _searches(monkeypatch, floors=floors)
+    instance = regime_set(regime, 120, 4, 1, seed=11)[0]
+    AutoPlanner().solve(instance, 2.0, 0)
     assert started == [(None, None, None, False), (None, None, None, True)]
+    construction = CheapestInsertionPlanner().solve(instance, 2.0, 0)
+    assert floors[0].routes == construction.routes
+    assert floors[1] is None
+
+
+def test_a_search_that_beats_the_construction_keeps_the_whole_time(monkeypatch):
+    """Off the Chao kind, a cold search whose plan beats the construction's is the last search: no
+    continuation splits the time, and its plan is returned."""
+    from models.planners.pyvrp_planner import PyVRPPlanner
+
+    instance = regime_set("paper", 60, 3, 1, seed=5)[0]
+    better = PyVRPPlanner().solve(instance, 1.0, 0)  # before the patch: the real search
+    construction = CheapestInsertionPlanner().solve(instance, 1.0, 0)
+    assert evaluate(instance, better).objective > evaluate(instance, construction).objective
+    started = _searches(monkeypatch, lambda _: better)
+    plan = AutoPlanner().solve(instance, 4.0, 0)
+    assert started == [(None, None, None, False)]
+    assert plan.routes == better.routes
 
 
 def test_pyvrp_gets_the_restarts_and_the_penalty_cap_it_is_given():
@@ -148,6 +176,7 @@ def test_pyvrp_gets_the_restarts_and_the_penalty_cap_it_is_given():
         ({"perturb_from": -1.0}, "perturb_from must be >= 0"),
         ({"strict_penalty": 0.0}, "strict_penalty must be positive"),
         ({"strict_penalty": float("inf")}, "strict_penalty must be positive"),
+        ({"extra_colds": -1}, "extra_colds must be >= 0"),
     ],
 )
 def test_auto_search_options_are_checked(options, message):

@@ -212,9 +212,9 @@ def test_auto_switches_to_decompose_at_its_threshold():
     assert AutoPlanner(workers=2).choose(mission(1000, 20, 0)).workers == 2
 
 
-def test_auto_plan_is_the_best_of_insertion_cold_pyvrp_and_its_warm_continuation():
-    """Below the threshold auto returns the best by J of insertion's plan, cold PyVRP's (seed s) and
-    PyVRP's warm-started from the better of those two (seed s + 1), with the same work limits,
+def test_auto_plan_is_the_better_of_insertion_and_cold_pyvrp_when_the_search_does_not_collapse():
+    """Below the threshold auto returns the better by J of insertion's plan and cold PyVRP's (seed
+    s, the same work limit: the search beat the construction, so no continuation follows),
     labelled auto."""
     from models.planners.insertion import CheapestInsertionPlanner
 
@@ -230,10 +230,8 @@ def test_auto_plan_is_the_best_of_insertion_cold_pyvrp_and_its_warm_continuation
 
     start = CheapestInsertionPlanner().solve(instance, 30.0, 3)
     cold = PyVRPPlanner(max_iterations=200).solve(instance, 30.0, 3)
-    base = cold if j(cold) >= j(start) else start
-    warm = PyVRPPlanner(max_iterations=200).solve(instance, 30.0, 4, initial=base)
-    assert j(plan) == pytest.approx(max(j(start), j(cold), j(warm)))
-    assert plan.routes in (start.routes, cold.routes, warm.routes)
+    assert j(cold) > j(start)
+    assert plan.routes == cold.routes
     large = AutoPlanner(large_targets=30, whole_targets=0)
     assert isinstance(large.choose(instance), DecomposePlanner)
 

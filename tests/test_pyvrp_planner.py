@@ -146,3 +146,43 @@ def test_a_route_beyond_its_range_is_repaired_by_dropping_targets():
 
     instance = two_ranges()
     assert repair_routes(instance, ((), (0, 1))) == ((), (1,))
+
+
+def test_the_floor_check_gives_its_verdict_once_halfway():
+    """The check asks, at its iteration, whether the best cost is below the floor's: a run that is
+    not has collapsed and stops; one that is goes on to its own stop, and is not asked again."""
+    from models.planners.pyvrp_planner import _FloorCheck
+
+    never = lambda best_cost: False  # noqa: E731
+    check = _FloorCheck(never, floor_cost=50, check_time=float("inf"), check_iteration=3)
+    assert [check(80), check(80)] == [False, False] and check.collapsed is None
+    assert check(50) is True and check.collapsed is True  # no better than the floor at the check
+    check = _FloorCheck(never, floor_cost=50, check_time=float("inf"), check_iteration=3)
+    assert [check(80), check(80), check(49), check(90)] == [False] * 4 and check.collapsed is False
+
+
+def test_a_search_that_cannot_beat_its_floor_stops_halfway_with_a_feasible_plan(monkeypatch):
+    """With a floor no solution beats, the search stops at half of its iterations and returns its
+    best plan so far, feasible; with the empty plan as floor it runs on."""
+    from models.planners import pyvrp_planner
+
+    calls = []
+
+    class Recorded(pyvrp_planner._FloorCheck):
+        def __call__(self, best_cost):
+            stop = super().__call__(best_cost)
+            calls.append(self.collapsed)
+            return stop
+
+    monkeypatch.setattr(pyvrp_planner, "_FloorCheck", Recorded)
+    instance = generate_set(GeneratorConfig(num_targets=40, num_uavs=3), 1)[0]
+    planner = PyVRPPlanner(max_iterations=200)
+    monkeypatch.setattr(pyvrp_planner, "_cost", lambda *_: -(2**62))  # nothing is cheaper
+    plan = planner.solve(instance, 60.0, 0, floor=Plan.empty(instance))
+    assert len(calls) == 100 and calls[-1] is True
+    assert not violations(instance, plan) and any(plan.routes)
+    monkeypatch.undo()
+    monkeypatch.setattr(pyvrp_planner, "_FloorCheck", Recorded)
+    calls.clear()
+    planner.solve(instance, 60.0, 0, floor=Plan.empty(instance))
+    assert calls[-1] is False and len(calls) > 100

@@ -430,8 +430,9 @@ def _decompose(models: LearnedModels) -> Planner:
 
 
 def _auto(models: LearnedModels) -> Planner:
-    """``auto``: insertion then warm-started ``pyvrp`` for small missions, ``decompose`` (or ``pyvrp`` when the
-    range binds) for large ones (:mod:`models.planners.auto`; measurements in docs/benchmarks.md)."""
+    """``auto``: insertion then ``pyvrp`` (warm-started again after a collapse) for small missions,
+    ``decompose`` (or ``pyvrp`` when the range binds) for large ones (:mod:`models.planners.auto`;
+    measurements in docs/benchmarks.md)."""
     from .auto import AutoPlanner
 
     return AutoPlanner()

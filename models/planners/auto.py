@@ -4,16 +4,19 @@ Small missions (below ``large_targets`` targets) get a portfolio run in turn:
 
 1. **Construction**: greedy cheapest insertion by the gain in J
    (:class:`~models.planners.insertion.CheapestInsertionPlanner`; milliseconds at N = 100).
-2. **Cold searches**: PyVRP on the whole mission from its own start (a random solution improved by
-   one local search), with PyVRP's own settings. On a prize-only mission whose payload cannot bind
-   (alpha = 0, untimed: the Chao files; :func:`prize_only_range_bound`) two of them: one that goes
-   back to its best solution after ``restart_after`` iterations without a new one (and, with at
-   least ``perturb_from`` targets per UAV, perturbs up to ``max_perturbations`` clients at a time),
-   and one with the same whose penalty on excess distance may grow to ``strict_penalty`` (PyVRP's
-   cap is 1e5).
-3. **Continuation**: PyVRP again (with the restarts on such a mission), warm-started
-   (``initial``) from the best plan so far by J. Each search, the continuation included, gets an
-   equal share of the time left when it starts.
+2. **Cold search**: PyVRP on the whole mission from its own start (a random solution improved by
+   one local search), with PyVRP's own settings, for the whole time, with the construction's plan
+   as its floor (``floor`` of :meth:`~models.planners.pyvrp_planner.PyVRPPlanner.solve`): if
+   halfway through it has found nothing better in PyVRP's cost, it has collapsed and stops there.
+   On a prize-only mission whose payload cannot bind (alpha = 0, untimed: the Chao files;
+   :func:`prize_only_range_bound`) two cold searches instead, each a third of the time: one that
+   goes back to its best solution after ``restart_after`` iterations without a new one (and, with
+   at least ``perturb_from`` targets per UAV, perturbs up to ``max_perturbations`` clients at a
+   time), and one with the same whose penalty on excess distance may grow to ``strict_penalty``
+   (PyVRP's cap is 1e5).
+3. **Continuation**, after a collapse (always on such a prize-only mission): PyVRP again (with the
+   restarts on such a mission), warm-started (``initial``) from the best plan so far by J, for the
+   time left.
 4. **Choice**: the best plan by the exact objective J (Eq. (1), balance term included, which
    PyVRP does not see).
 
@@ -24,7 +27,13 @@ keeps a feasible solution and returns 38. But warm-starting the whole search fro
 plan lowered J on the paper's missions (N = 200, K = 6, 5 s: below cold PyVRP on 3 of 3, sum
 414.5 against 417.6), while the cold half followed by a warm continuation from the better plan
 was not (418.8) and kept 38 on p4.3.b. Figures: docs/benchmarks.md ("A default planner that
-never collapses").
+never collapses"). On five paper missions at 10 s (N = 200, K = 6) that half-and-half split
+trailed PyVRP run for the whole time (J summed 704.90 against 705.86, behind on 4 of 5): where the
+cold search does not collapse the continuation only takes time from it, so it now runs only after
+a collapse, and auto is then PyVRP itself with the same seed plus the construction as a safety net
+(session 7, the same five missions: 706.06 against 706.29, level on 3 with the same plans; a
+timed case, three ``sar`` missions at 10 s, decayed prize 292.82 against 292.16 for the split in
+the same conditions; docs/benchmarks.md, "The continuation only after a collapse").
 
 Why the restarts and the strict search: on the 47 Chao files where auto (one cold search, one
 continuation, PyVRP's own settings) missed the best known value at 10 s, the best known value was
@@ -61,9 +70,9 @@ hover times, endurance and value tiers, :mod:`models.planners.pyvrp_timing`); ea
 portfolio is made feasible by the timing rule (:func:`models.repair.repair_routes`, which keeps a
 feasible plan as it is) before it is warm start or candidate, and the choice is by the exact
 decayed J (:func:`models.problem.evaluate`). Measured at 10 s: a mean gap of 0.28 % to the optima on
-12 TOPTW files with one UAV (as pyvrp), and +4.44 % decayed prize on 3 ``sar`` missions (N = 100,
-K = 6) over auto planning without the survival curves, both scored with them (commands in
-:mod:`models.planners.pyvrp_planner`).
+12 TOPTW files with one UAV (as pyvrp), and +4.47 % decayed prize on 3 ``sar`` missions (N = 100,
+K = 6) over auto planning without the survival curves, both scored with them (+4.44 % before the
+continuation waited for a collapse; commands in :mod:`models.planners.pyvrp_planner`).
 """
 
 from __future__ import annotations
@@ -102,7 +111,7 @@ def prize_only_range_bound(instance: Instance) -> bool:
 
 @dataclass(frozen=True)
 class AutoPlanner:
-    """Insertion then warm-started PyVRP for small missions, decomposition for large ones.
+    """Insertion, then PyVRP (warm-started again after a collapse) for small missions, decomposition for large ones.
 
     Parameters
     ----------
@@ -130,6 +139,9 @@ class AutoPlanner:
         On such a mission, the cap on PyVRP's penalty per unit of excess distance or load of a
         second cold search (:attr:`~models.planners.pyvrp_planner.PyVRPPlanner.max_penalty`);
         ``None``: no second cold search.
+    extra_colds
+        On such a mission, this many more cold searches with the restarts (seeds following the
+        others'), each an equal share of the time. Must be >= 0.
     construction_share
         Most of the time limit the insertion construction of a small mission may take, in
         (0, 1); it stops early with a feasible partial plan (it needs 0.01 s at N = 100).
@@ -151,6 +163,7 @@ class AutoPlanner:
     max_perturbations: int | None = 50
     perturb_from: float = 20.0
     strict_penalty: float | None = 1e7
+    extra_colds: int = 0
     iterations: int | None = None
     workers: int = 1
     on_progress: Callable[[str, float | None], None] | None = None
@@ -164,6 +177,8 @@ class AutoPlanner:
             raise ValueError("construction_share must be in (0, 1).")
         if self.workers < 1:
             raise ValueError("workers must be >= 1.")
+        if self.extra_colds < 0:
+            raise ValueError("extra_colds must be >= 0.")
         if self.restart_after is not None and self.restart_after < 1:
             raise ValueError("restart_after must be >= 1 (or None).")
         if self.max_perturbations is not None and self.max_perturbations < 1:
@@ -199,12 +214,13 @@ class AutoPlanner:
 
         search = PyVRPPlanner(max_iterations=self.iterations)
         colds: tuple[PyVRPPlanner, ...] = (search,)
-        if prize_only_range_bound(instance):  # see the module docstring: restarts, and a strict second search
+        top = prize_only_range_bound(instance)
+        if top:  # see the module docstring: restarts, and a strict second search
             long_routes = instance.num_targets >= self.perturb_from * instance.num_uavs
             perturbations = self.max_perturbations if long_routes else None
             search = replace(search, restart_after=self.restart_after, max_perturbations=perturbations)
             strict = () if self.strict_penalty is None else (replace(search, max_penalty=self.strict_penalty),)
-            colds = (search, *strict)
+            colds = (search, *strict, *(replace(search) for _ in range(self.extra_colds)))
 
         def objective(plan: Plan) -> float:
             if instance.timing is not None:
@@ -214,16 +230,22 @@ class AutoPlanner:
         # 1. Construction: feasible, deterministic, and the fallback if the searches do worse.
         start = CheapestInsertionPlanner().solve(instance, self.construction_share * time_limit, seed)
         plans = [_timed_feasible(instance, start)]
-        # 2. Cold searches: PyVRP from its own start (each keeps its best feasible solution); each
-        # search, the continuation included, an equal share of the time left.
+        # 2. Cold searches: PyVRP from its own start (each keeps its best feasible solution). On a
+        # prize-only, range-bound mission each search, the continuation included, gets an equal
+        # share of the time left; elsewhere the one search gets it all, unless halfway through it
+        # has not beaten the construction (``floor``: it has collapsed, and stops there).
         for j, cold in enumerate(colds):
             if deadline.left() > _MIN_SEARCH_S:
-                budget = deadline.left() / (len(colds) + 1 - j)
-                plans.append(_timed_feasible(instance, cold.solve(instance, budget, seed + j)))
-        # 3. Continuation from the best plan so far, for what is left.
+                if top:
+                    budget, floor = deadline.left() / (len(colds) + 1 - j), None
+                else:  # PyVRP keeps its own margin: a search not followed by another needs no more
+                    budget, floor = deadline.left(), plans[0]
+                plans.append(_timed_feasible(instance, cold.solve(instance, budget, seed + j, floor=floor)))
+        # 3. Continuation from the best plan so far, for what is left (elsewhere only after a collapse).
         base = max(reversed(plans), key=objective)  # ties: the latest search's plan
         left = deadline.left() - _MARGIN_SHARE * time_limit
-        if left > _MIN_SEARCH_S:
+        collapsed = objective(plans[-1]) <= objective(plans[0])
+        if left > _MIN_SEARCH_S and (top or collapsed):
             plans.append(_timed_feasible(instance, search.solve(instance, left, seed + len(colds), initial=base)))
         # 4. Choice by the exact J (ties: the latest plan).
         best = max(reversed(plans), key=objective)

@@ -153,12 +153,20 @@ class PyVRPPlanner:
         if self.max_perturbations is not None and self.max_perturbations < 1:
             raise ValueError("max_perturbations must be >= 1 (or None).")
 
-    def solve(self, instance: Instance, time_limit: float, seed: int, initial: Plan | None = None) -> Plan:
+    def solve(
+        self, instance: Instance, time_limit: float, seed: int, initial: Plan | None = None, floor: Plan | None = None
+    ) -> Plan:
         """A feasible plan within ``time_limit`` seconds (wall clock, set-up included).
 
         ``initial``, when given, is PyVRP's warm start (its ``initial_solution``) instead
         of a random solution improved by one exhaustive local search; its routes should be
         feasible, and the result is then never worse in PyVRP's integer cost.
+        ``floor``, when given, is a plan the search has to beat: if halfway through the first
+        search (half of its time, or of ``max_iterations``) its best solution costs no less than
+        ``floor`` in PyVRP's integer cost (lengths and prizes left out; a search that has no
+        feasible solution yet included), the search has collapsed and stops there, and the plan
+        returned is its best so far, early (:class:`~models.planners.auto.AutoPlanner` then goes
+        on from ``floor``).
         Falls back to dropping targets (:func:`models.repair.repair_routes`) if PyVRP's
         best solution is infeasible in real arithmetic, which the conservative
         rounding should rule out.
@@ -180,8 +188,10 @@ class PyVRPPlanner:
             until = time.perf_counter() + (end - time.perf_counter()) / (len(models) - j)
             warm = initial if best is None else Plan(tuple(best))
             share = self.decay_polish_share if values == ["decay"] else self.polish_share
-            routes = self._search(instance, pyvrp, data, timed, until, seed, warm, share)
-            if len(models) == 1 and values != ["decay"]:
+            routes, collapsed = self._search(
+                instance, pyvrp, data, timed, until, seed, warm, share, floor if j == 0 else None
+            )
+            if collapsed or (len(models) == 1 and values != ["decay"]):
                 return Plan(tuple(routes), self.name, deadline.elapsed())
             if (value := evaluate(instance, Plan(tuple(routes))).objective) > best_j:
                 best, best_j = routes, value
@@ -194,7 +204,7 @@ class PyVRPPlanner:
         while resume and end - time.perf_counter() > max(_RESUME_MIN_S, _RESUME_SHARE * time_limit):
             restarts += 1
             data, timed = models[0]
-            routes = self._search(instance, pyvrp, data, timed, end, seed + restarts, Plan(tuple(best)), share)
+            routes, _ = self._search(instance, pyvrp, data, timed, end, seed + restarts, Plan(tuple(best)), share)
             if (value := evaluate(instance, Plan(tuple(routes))).objective) > best_j:
                 best, best_j = routes, value
         return Plan(tuple(best), self.name, deadline.elapsed())
@@ -209,17 +219,25 @@ class PyVRPPlanner:
         seed: int,
         initial: Plan | None,
         polish_share: float,
-    ) -> list[tuple[int, ...]]:
+        floor: Plan | None = None,
+    ) -> tuple[list[tuple[int, ...]], bool]:
         """One PyVRP run on ``data`` until ``until`` (``time.perf_counter()``), its best solution as
         feasible routes; on a timed mission (``timed``: its clients' tiers) the last ``polish_share``
-        of the run reorders the routes that break the rule and improves them in the exact J."""
+        of the run reorders the routes that break the rule and improves them in the exact J. With
+        ``floor``, the run stops halfway if it has not beaten it by then (see :meth:`solve`); the
+        flag says whether it did (and the polish is then skipped)."""
         from pyvrp.exceptions import PenaltyBoundWarning
         from pyvrp.stop import MaxIterations, MultipleCriteria
 
         polish = polish_share * (until - time.perf_counter()) if timed is not None else 0.0
-        stop: Deadline | MultipleCriteria = Deadline.ending_at(until - polish)
+        stop: Deadline | MultipleCriteria | _FloorCheck = Deadline.ending_at(until - polish)
         if self.max_iterations is not None:
             stop = MultipleCriteria([stop, MaxIterations(self.max_iterations)])
+        if floor is not None:
+            floor_cost = _cost(pyvrp, data, _warm_start(data, floor, pyvrp, instance, timed))
+            halfway = time.perf_counter() + 0.5 * (until - polish - time.perf_counter())
+            check_iteration = None if self.max_iterations is None else self.max_iterations // 2
+            stop = _FloorCheck(stop, floor_cost, halfway, check_iteration)
         with warnings.catch_warnings():
             # PyVRP warns when its penalty on excess distance hits its bound (large prize
             # weights on Chao files); the plan is rechecked below, so the warning is noise here.
@@ -241,8 +259,11 @@ class PyVRPPlanner:
         for route in result.best.routes():
             clients = [activity.idx for activity in route if activity.is_client()]
             routes[route.vehicle_type()] = tuple(clients if timed is None else timed.target[clients].tolist())
+        collapsed = isinstance(stop, _FloorCheck) and stop.collapsed
         if timed is None:
-            return list(repair_routes(instance, routes))
+            return list(repair_routes(instance, routes)), collapsed
+        if collapsed:
+            until = time.perf_counter()  # no polish: the caller goes on from its floor
         from ..search.relocate import improve, resequence, route_value
 
         # Each route that breaks the rule repaired as it is and reordered first; the better of the
@@ -262,7 +283,7 @@ class PyVRPPlanner:
             return route_value(instance, k, route) - instance.alpha * route_length(instance, k, route)
 
         routes = [max(pair, key=lambda r: score(k, r)) for k, pair in enumerate(zip(plain, reordered, strict=True))]
-        return list(improve(instance, routes, until))
+        return list(improve(instance, routes, until)), collapsed
 
     def _params(self, pyvrp):
         """PyVRP's ``SolveParams``: its defaults but for ``restart_after``, ``max_penalty`` and
@@ -355,6 +376,37 @@ class PyVRPPlanner:
             data = pyvrp.ProblemData(locations, clients, depots, vehicle_types, distances, durations, groups)
             built.append((data, timed))
         return built
+
+
+class _FloorCheck:
+    """A PyVRP stopping criterion: ``stop``'s, and at the check (the first call at or after
+    ``check_time``, or the ``check_iteration``-th call when given: one call an iteration) a verdict
+    on the run: collapsed if its best cost is no less than ``floor_cost``; a collapsed run stops."""
+
+    def __init__(self, stop, floor_cost: int, check_time: float, check_iteration: int | None) -> None:
+        self.stop, self.floor_cost = stop, floor_cost
+        self.check_time, self.check_iteration = check_time, check_iteration
+        self.calls = 0
+        self.collapsed: bool | None = None  # None until the check
+
+    def __call__(self, best_cost: float) -> bool:
+        self.calls += 1
+        if self.collapsed is None:
+            due = (
+                self.calls >= self.check_iteration
+                if self.check_iteration is not None
+                else time.perf_counter() >= self.check_time
+            )
+            if due:
+                self.collapsed = best_cost >= self.floor_cost
+        return bool(self.collapsed) or self.stop(best_cost)
+
+
+def _cost(pyvrp, data, solution) -> int:
+    """``solution``'s PyVRP cost (arc costs plus the prizes left out), feasible or not: its
+    penalised cost with every penalty zero."""
+    zero = pyvrp.CostEvaluator([0.0] * data.num_load_dimensions, 0.0, 0.0)
+    return int(zero.penalised_cost(solution))
 
 
 def _models(instance: Instance, tier_targets: int) -> list[str]:
