@@ -104,9 +104,6 @@ def test_a_chao_kind_mission_gets_restarts_and_a_strict_second_search(monkeypatc
     assert started == [(700, 40, None, False), (700, 40, 3e6, False), (700, 40, None, True)]
     assert plan.routes == CheapestInsertionPlanner().solve(instance, 2.0, 0).routes
     assert AutoPlanner().max_perturbations == 50  # the shipped setting (docs/benchmarks.md)
-    started.clear()
-    AutoPlanner(restart_after=700, max_perturbations=40, extra_colds=1).solve(instance, 2.0, 0)
-    assert started == [(700, 40, None, False), (700, 40, 1e7, False), (700, 40, None, False), (700, 40, None, True)]
 
 
 def test_the_larger_perturbations_wait_for_long_routes(monkeypatch, chao_dir):
@@ -176,7 +173,6 @@ def test_pyvrp_gets_the_restarts_and_the_penalty_cap_it_is_given():
         ({"perturb_from": -1.0}, "perturb_from must be >= 0"),
         ({"strict_penalty": 0.0}, "strict_penalty must be positive"),
         ({"strict_penalty": float("inf")}, "strict_penalty must be positive"),
-        ({"extra_colds": -1}, "extra_colds must be >= 0"),
     ],
 )
 def test_auto_search_options_are_checked(options, message):

@@ -139,9 +139,6 @@ class AutoPlanner:
         On such a mission, the cap on PyVRP's penalty per unit of excess distance or load of a
         second cold search (:attr:`~models.planners.pyvrp_planner.PyVRPPlanner.max_penalty`);
         ``None``: no second cold search.
-    extra_colds
-        On such a mission, this many more cold searches with the restarts (seeds following the
-        others'), each an equal share of the time. Must be >= 0.
     construction_share
         Most of the time limit the insertion construction of a small mission may take, in
         (0, 1); it stops early with a feasible partial plan (it needs 0.01 s at N = 100).
@@ -163,7 +160,6 @@ class AutoPlanner:
     max_perturbations: int | None = 50
     perturb_from: float = 20.0
     strict_penalty: float | None = 1e7
-    extra_colds: int = 0
     iterations: int | None = None
     workers: int = 1
     on_progress: Callable[[str, float | None], None] | None = None
@@ -177,8 +173,6 @@ class AutoPlanner:
             raise ValueError("construction_share must be in (0, 1).")
         if self.workers < 1:
             raise ValueError("workers must be >= 1.")
-        if self.extra_colds < 0:
-            raise ValueError("extra_colds must be >= 0.")
         if self.restart_after is not None and self.restart_after < 1:
             raise ValueError("restart_after must be >= 1 (or None).")
         if self.max_perturbations is not None and self.max_perturbations < 1:
@@ -220,7 +214,7 @@ class AutoPlanner:
             perturbations = self.max_perturbations if long_routes else None
             search = replace(search, restart_after=self.restart_after, max_perturbations=perturbations)
             strict = () if self.strict_penalty is None else (replace(search, max_penalty=self.strict_penalty),)
-            colds = (search, *strict, *(replace(search) for _ in range(self.extra_colds)))
+            colds = (search, *strict)
 
         def objective(plan: Plan) -> float:
             if instance.timing is not None:
