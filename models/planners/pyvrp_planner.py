@@ -259,7 +259,7 @@ class PyVRPPlanner:
         for route in result.best.routes():
             clients = [activity.idx for activity in route if activity.is_client()]
             routes[route.vehicle_type()] = tuple(clients if timed is None else timed.target[clients].tolist())
-        collapsed = isinstance(stop, _FloorCheck) and stop.collapsed
+        collapsed = isinstance(stop, _FloorCheck) and stop.collapsed is True
         if timed is None:
             return list(repair_routes(instance, routes)), collapsed
         if collapsed:
