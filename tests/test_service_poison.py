@@ -189,6 +189,15 @@ def test_a_job_that_kills_three_real_workers_fails_gave_up_and_the_next_is_plann
             wait_for(lambda n=n: attempts() == n, timeout=60, what=f"worker {n} to claim the job")
             workers[-1].kill()  # mid-job: the planner has up to 30 s to go
             workers[-1].wait()
+
+        def lease_left() -> float:
+            with jobs() as session:
+                until = session.scalars(select(Job.lease_until).where(Job.mission_id == poison)).one()
+            return (until or 0.0) - time.time()
+
+        # The fourth worker must find the third lease run out, else it claims the next mission first
+        # (a worker that starts within LEASE_S of the kill) and the order under test is luck.
+        wait_for(lambda: lease_left() < 0, timeout=30, what="the third worker's lease to run out")
         following = httpx.post(f"{url}/plan?wait=false", json=_mission(1.0)).json()["id"]
         workers.append(_start(["worker"], env, tmp_path / "worker4.log"))
         status = lambda mission_id: httpx.get(f"{url}/missions/{mission_id}").json()  # noqa: E731
