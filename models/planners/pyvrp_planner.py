@@ -163,10 +163,10 @@ class PyVRPPlanner:
         feasible, and the result is then never worse in PyVRP's integer cost.
         ``floor``, when given, is a plan the search has to beat: if halfway through the first
         search (half of its time, or of ``max_iterations``) its best solution costs no less than
-        ``floor`` in PyVRP's integer cost (lengths and prizes left out; a search that has no
-        feasible solution yet included), the search has collapsed and stops there, and the plan
-        returned is its best so far, early (:class:`~models.planners.auto.AutoPlanner` then goes
-        on from ``floor``).
+        ``floor`` in PyVRP's integer cost (arc lengths plus the prizes of the targets left out; a
+        search with no feasible solution yet costs more than any), the search has collapsed and
+        stops there, and the plan returned is its best so far, early
+        (:class:`~models.planners.auto.AutoPlanner` then goes on from ``floor``).
         Falls back to dropping targets (:func:`models.repair.repair_routes`) if PyVRP's
         best solution is infeasible in real arithmetic, which the conservative
         rounding should rule out.
