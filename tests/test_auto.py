@@ -85,7 +85,7 @@ def _searches(monkeypatch, answer=None, floors=None) -> list[tuple[int | None, i
     started: list[tuple[int | None, int | None, float | None, bool]] = []
     started_floors: list[Plan | None] = [] if floors is None else floors
 
-    def solve(self, instance, time_limit, seed, initial=None, floor=None):
+    def solve(self, instance, time_limit, seed, initial=None, floor=None, pool=None):
         started.append((self.restart_after, self.max_perturbations, self.max_penalty, initial is not None))
         started_floors.append(floor)
         return Plan.empty(instance, self.name, 0.0) if answer is None else answer(instance)
@@ -173,6 +173,7 @@ def test_pyvrp_gets_the_restarts_and_the_penalty_cap_it_is_given():
         ({"perturb_from": -1.0}, "perturb_from must be >= 0"),
         ({"strict_penalty": 0.0}, "strict_penalty must be positive"),
         ({"strict_penalty": float("inf")}, "strict_penalty must be positive"),
+        ({"pack_share": 0.5}, "pack_share must be in"),
     ],
 )
 def test_auto_search_options_are_checked(options, message):

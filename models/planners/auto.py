@@ -78,6 +78,7 @@ continuation waited for a collapse; commands in :mod:`models.planners.pyvrp_plan
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -139,6 +140,11 @@ class AutoPlanner:
         On such a mission, the cap on PyVRP's penalty per unit of excess distance or load of a
         second cold search (:attr:`~models.planners.pyvrp_planner.PyVRPPlanner.max_penalty`);
         ``None``: no second cold search.
+    pack_share
+        On such a mission, the most of the time limit each of the two recombinations of the
+        searches' routes takes (:func:`~models.search.set_packing.pack_routes`: the best plan made
+        of routes the searches visited, once before the continuation and once at the end), in
+        (0, 0.5); ``None``: no recombination.
     construction_share
         Most of the time limit the insertion construction of a small mission may take, in
         (0, 1); it stops early with a feasible partial plan (it needs 0.01 s at N = 100).
@@ -160,6 +166,7 @@ class AutoPlanner:
     max_perturbations: int | None = 50
     perturb_from: float = 20.0
     strict_penalty: float | None = 1e7
+    pack_share: float | None = 0.05
     iterations: int | None = None
     workers: int = 1
     on_progress: Callable[[str, float | None], None] | None = None
@@ -181,6 +188,8 @@ class AutoPlanner:
             raise ValueError("perturb_from must be >= 0 and finite.")
         if self.strict_penalty is not None and not (math.isfinite(self.strict_penalty) and self.strict_penalty > 0):
             raise ValueError("strict_penalty must be positive and finite (or None).")
+        if self.pack_share is not None and not 0 < self.pack_share < 0.5:
+            raise ValueError("pack_share must be in (0, 0.5) (or None).")
 
     def choose(self, instance: Instance) -> Planner:
         """The search planner for ``instance``: ``pyvrp`` below ``large_targets`` targets and for
@@ -202,6 +211,7 @@ class AutoPlanner:
             # measured far below both: J 509 against 880-1019 at N = 1000 with light demands).
             plan = _timed_feasible(instance, self.choose(instance).solve(instance, time_limit, seed))
             return Plan(plan.routes, self.name, deadline.elapsed())
+        from ..search.set_packing import RoutePool, pack_routes
         from .insertion import CheapestInsertionPlanner
         from .pyvrp_planner import PyVRPPlanner
         from .uav_groups import PlanState
@@ -209,6 +219,8 @@ class AutoPlanner:
         search = PyVRPPlanner(max_iterations=self.iterations)
         colds: tuple[PyVRPPlanner, ...] = (search,)
         top = prize_only_range_bound(instance)
+        pool = RoutePool(instance) if top and self.pack_share is not None else None
+        pack_s = 0.0 if pool is None else float(self.pack_share or 0.0) * time_limit
         if top:  # see the module docstring: restarts, and a strict second search
             long_routes = instance.num_targets >= self.perturb_from * instance.num_uavs
             perturbations = self.max_perturbations if long_routes else None
@@ -230,17 +242,29 @@ class AutoPlanner:
         # has not beaten the construction (``floor``: it has collapsed, and stops there).
         for j, cold in enumerate(colds):
             if deadline.left() > _MIN_SEARCH_S:
-                if top:
-                    budget, floor = deadline.left() / (len(colds) + 1 - j), None
+                if top:  # the two recombinations' time held back
+                    budget, floor = (deadline.left() - 2 * pack_s) / (len(colds) + 1 - j), None
                 else:  # PyVRP keeps its own margin: a search not followed by another needs no more
                     budget, floor = deadline.left(), plans[0]
-                plans.append(_timed_feasible(instance, cold.solve(instance, budget, seed + j, floor=floor)))
+                solved = cold.solve(instance, budget, seed + j, floor=floor, pool=pool)
+                plans.append(_timed_feasible(instance, solved))
+
+        def recombine(until: float) -> None:
+            # The best plan made of the routes the searches visited, if it has more prize.
+            if pool is not None and until - time.perf_counter() > _MIN_SEARCH_S:
+                best = max(reversed(plans), key=objective)
+                if (packed := pack_routes(instance, pool, best.routes, until)) is not None:
+                    plans.append(Plan(packed, "auto"))
+
+        recombine(time.perf_counter() + pack_s)
         # 3. Continuation from the best plan so far, for what is left (elsewhere only after a collapse).
         base = max(reversed(plans), key=objective)  # ties: the latest search's plan
-        left = deadline.left() - _MARGIN_SHARE * time_limit
+        left = deadline.left() - _MARGIN_SHARE * time_limit - pack_s
         collapsed = objective(plans[-1]) <= objective(plans[0])
         if left > _MIN_SEARCH_S and (top or collapsed):
-            plans.append(_timed_feasible(instance, search.solve(instance, left, seed + len(colds), initial=base)))
+            solved = search.solve(instance, left, seed + len(colds), initial=base, pool=pool)
+            plans.append(_timed_feasible(instance, solved))
+        recombine(deadline.at - _MARGIN_SHARE * time_limit)
         # 4. Choice by the exact J (ties: the latest plan).
         best = max(reversed(plans), key=objective)
         return Plan(best.routes, self.name, deadline.elapsed())

@@ -53,6 +53,7 @@ import numpy as np
 
 from ..problem import Instance, Plan, evaluate, route_length
 from ..repair import repair_routes
+from ..search.set_packing import RoutePool
 from .base import Deadline
 from .pyvrp_timing import (
     Clock,
@@ -154,7 +155,13 @@ class PyVRPPlanner:
             raise ValueError("max_perturbations must be >= 1 (or None).")
 
     def solve(
-        self, instance: Instance, time_limit: float, seed: int, initial: Plan | None = None, floor: Plan | None = None
+        self,
+        instance: Instance,
+        time_limit: float,
+        seed: int,
+        initial: Plan | None = None,
+        floor: Plan | None = None,
+        pool: RoutePool | None = None,
     ) -> Plan:
         """A feasible plan within ``time_limit`` seconds (wall clock, set-up included).
 
@@ -167,6 +174,9 @@ class PyVRPPlanner:
         search with no feasible solution yet costs more than any), the search has collapsed and
         stops there, and the plan returned is its best so far, early
         (:class:`~models.planners.auto.AutoPlanner` then goes on from ``floor``).
+        ``pool``, when given on an untimed mission, receives every feasible route of every candidate
+        solution the search visits (:class:`~models.search.set_packing.RoutePool`, for
+        :func:`~models.search.set_packing.pack_routes`); the search itself is the same.
         Falls back to dropping targets (:func:`models.repair.repair_routes`) if PyVRP's
         best solution is infeasible in real arithmetic, which the conservative
         rounding should rule out.
@@ -189,7 +199,7 @@ class PyVRPPlanner:
             warm = initial if best is None else Plan(tuple(best))
             share = self.decay_polish_share if values == ["decay"] else self.polish_share
             routes, collapsed = self._search(
-                instance, pyvrp, data, timed, until, seed, warm, share, floor if j == 0 else None
+                instance, pyvrp, data, timed, until, seed, warm, share, floor if j == 0 else None, pool
             )
             if collapsed or (len(models) == 1 and values != ["decay"]):
                 return Plan(tuple(routes), self.name, deadline.elapsed())
@@ -220,6 +230,7 @@ class PyVRPPlanner:
         initial: Plan | None,
         polish_share: float,
         floor: Plan | None = None,
+        pool: RoutePool | None = None,
     ) -> tuple[list[tuple[int, ...]], bool]:
         """One PyVRP run on ``data`` until ``until`` (``time.perf_counter()``), its best solution as
         feasible routes; on a timed mission (``timed``: its clients' tiers) the last ``polish_share``
@@ -249,7 +260,7 @@ class PyVRPPlanner:
                 seed=seed,
                 collect_stats=False,
                 display=False,
-                params=self._params(pyvrp),
+                params=self._params(pyvrp, pool if timed is None else None),
                 initial_solution=start,
             )
         # Vehicle type k is UAV k; client i is target i (timed: a tier of target timed.target[i]).
@@ -285,16 +296,21 @@ class PyVRPPlanner:
         routes = [max(pair, key=lambda r: score(k, r)) for k, pair in enumerate(zip(plain, reordered, strict=True))]
         return list(improve(instance, routes, until)), collapsed
 
-    def _params(self, pyvrp):
+    def _params(self, pyvrp, pool: RoutePool | None = None):
         """PyVRP's ``SolveParams``: its defaults but for ``restart_after``, ``max_penalty`` and
-        ``max_perturbations``."""
+        ``max_perturbations``, and with ``pool`` a callback that fills it."""
         from pyvrp.IteratedLocalSearch import IteratedLocalSearchParams
         from pyvrp.PenaltyManager import PenaltyParams
         from pyvrp.search import PerturbationParams
 
-        settings = {}
+        settings: dict[str, object] = {}
+        ils: dict[str, object] = {}
         if self.restart_after is not None:
-            settings["ils"] = IteratedLocalSearchParams(num_iters_no_improvement=self.restart_after)
+            ils["num_iters_no_improvement"] = self.restart_after
+        if pool is not None:
+            ils["callbacks"] = _PoolCallback(pool)
+        if ils:
+            settings["ils"] = IteratedLocalSearchParams(**ils)  # type: ignore[arg-type]
         if self.max_penalty is not None:
             settings["penalty"] = PenaltyParams(max_penalty=self.max_penalty)
         if self.max_perturbations is not None:
@@ -400,6 +416,40 @@ class _FloorCheck:
             if due:
                 self.collapsed = best_cost >= self.floor_cost
         return bool(self.collapsed) or self.stop(best_cost)
+
+
+class _PoolCallback:
+    """PyVRP iterated-local-search callbacks that hand each feasible route of every candidate to
+    a :class:`~models.search.set_packing.RoutePool` (vehicle type k is UAV k, client i target i).
+    Routes already seen are recognised by (vehicle type, prizes, length) before their visits are
+    read, which keeps the cost per iteration low (about 5-10 % more time per iteration on p4.3.l)."""
+
+    def __init__(self, pool: RoutePool) -> None:
+        self.pool = pool
+        self.seen: set[tuple[int, int, int]] = set()
+
+    def on_start(self, ils) -> None:
+        pass
+
+    def on_end(self, result) -> None:
+        self._add(result.best)
+
+    def on_restart(self, best) -> None:
+        pass
+
+    def on_best(self, best) -> None:
+        pass
+
+    def on_iteration(self, current, candidate, best, cost_evaluator) -> None:
+        self._add(candidate)
+
+    def _add(self, solution) -> None:
+        for route in solution.routes():
+            if route.is_feasible():
+                key = (route.vehicle_type(), route.prizes(), route.distance())
+                if key not in self.seen:
+                    self.seen.add(key)
+                    self.pool.add(key[0], [activity.idx for activity in route if activity.is_client()], key[2])
 
 
 def _cost(pyvrp, data, solution) -> int:
