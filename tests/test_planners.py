@@ -133,6 +133,16 @@ def test_planner_options_set_dataclass_fields_and_label_the_planner():
     assert planner.name == "mcts+trans:simulations=40:value_pomo=true:c_puct=0.5"
 
 
+def test_an_option_that_may_be_unset_takes_none_and_an_unset_one_takes_its_declared_type():
+    """``auto:pack_share=none`` turns the recombination off; ``pyvrp:restart_after=500`` sets a field
+    that is None by default to the int it is declared as; a field that cannot be None refuses it."""
+    assert get_planner("auto:pack_share=none:strict_penalty=none").pack_share is None
+    restart = get_planner("pyvrp:restart_after=500").restart_after
+    assert restart == 500 and isinstance(restart, int)
+    with pytest.raises(ValueError, match="'construction_share'"):
+        get_planner("auto:construction_share=none")
+
+
 @pytest.mark.parametrize(
     ("spec", "message"),
     [("mcts+trans:sims=40", "options: allocator_weights, c_puct"), ("mcts+trans:simulations=many", "'simulations'"),

@@ -232,13 +232,22 @@ def _with_options(planner: Any, name: str, options: str, shown: str = "") -> Any
 def _changes(planner: Any, items: list[str], fields: set[str], shown: str) -> dict:
     """The field values of the ``key=value`` ``items`` (each key one of ``fields``), typed as the current ones."""
     fields = {f for f in fields if not f.startswith("on_")}
+    # Declared types (strings under postponed annotations): "None" lets an option be unset, and a
+    # field whose value is None now is typed by its declaration.
+    declared = {f.name: str(f.type) for f in dataclasses.fields(planner)}
     changes: dict = {}
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or key not in fields:
             raise ValueError(f"bad planner option '{item}' in '{shown}' (options: {', '.join(sorted(fields))}).")
         current = getattr(planner, key)
+        kind = declared.get(key, "")
         value: object
+        if "None" in kind and text.lower() == "none":
+            changes[key] = None
+            continue
+        if current is None:
+            current = 0.0 if "float" in kind else 0 if "int" in kind else ""
         try:
             if isinstance(current, bool):
                 if text.lower() not in ("true", "false", "1", "0"):

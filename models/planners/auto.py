@@ -17,6 +17,11 @@ Small missions (below ``large_targets`` targets) get a portfolio run in turn:
 3. **Continuation**, after a collapse (always on such a prize-only mission): PyVRP again (with the
    restarts on such a mission), warm-started (``initial``) from the best plan so far by J, for the
    time left.
+   On such a prize-only mission every search also hands each feasible route it visits to a pool
+   (:class:`~models.search.set_packing.RoutePool`), and before the continuation and at the end
+   the best plan made of the pool's routes (:func:`~models.search.set_packing.pack_routes`, at
+   most ``pack_share`` of the time each) joins the candidates: the continuation starts from it
+   when it is the best.
 4. **Choice**: the best plan by the exact objective J (Eq. (1), balance term included, which
    PyVRP does not see).
 
@@ -52,6 +57,13 @@ the searches above missed in an all-files run, rerun alike, the best known value
 targets and 6 UAVs (17 a UAV) they lost 0.8 % in two runs of three (90.59 and 90.67 against
 91.33), so they apply from 20 targets per UAV: on the Chao files, composed from the two all-files
 runs, 348 matched, mean gap 0.117 % (docs/benchmarks.md).
+
+Why the recombination (session 8): the searches' trajectories differ from file to file in which
+routes they get right (of the 84 files missed in some all-files run, 69 were matched in another),
+and a plan of routes from different solutions is what no single trajectory returns. On the 79
+Chao files some all-files run had missed (10 s, one run each, two files at a time, the same
+session), the best known value was matched on 61 with it and 47 without (better on 21 files,
+worse on 1; prize summed 77,595 against 77,533); on all 387 files on 362, mean gap 0.10 %.
 
 Large missions (from ``large_targets`` on) go to the decomposition planner
 (:mod:`models.planners.decompose`) when the fleet's payload binds (the targets' demands add up
