@@ -189,3 +189,13 @@ def test_bench_throughput_prints_greedy_then_pomo(capsys):
     lines = capsys.readouterr().out.splitlines()
     assert [line.split(":")[0] for line in lines] == ["greedy", "POMO-8"]
     assert all("4 sub-problems of 6 targets" in line and "/s (slowest" in line for line in lines)
+
+
+def test_bench_chao_takes_file_names_beside_set_names(tmp_path):
+    """`--chao p2.2.a,p3` reads the one file and the whole set p3; a name that is neither is refused by name."""
+    from app.cli.commands import CliError, _chao_paths
+
+    paths = _chao_paths("p2.2.a,p3")
+    assert paths[0].name == "p2.2.a.txt" and len(paths) == 1 + 60
+    with pytest.raises(CliError, match=r"'p2\.9\.z' is neither"):
+        _chao_paths("p2.9.z")

@@ -123,7 +123,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=int, default=100, help="instances per size (default 100)")
     p.add_argument("--seed", type=int, default=2026, help="instance and planner seed (default 2026)")
     p.add_argument("--distribution", choices=("uniform", "clustered"), default="uniform")
-    p.add_argument("--chao", help="Chao files instead: folder, files, or set names (p4,p7) of benchmarks/top_chao")
+    p.add_argument(
+        "--chao",
+        help="Chao files instead: folder, files, set names (p4,p7) or file names (p4.2.d) of benchmarks/top_chao",
+    )
     p.add_argument(
         "--toptw",
         nargs="?",

@@ -90,10 +90,13 @@ def _benchmark_paths(spec: str, find, flag: str, what: str) -> list[Path]:
 
 
 def _chao_paths(spec: str) -> list[Path]:
-    """Chao files from a folder, a file, or set names (p4,p7) in the shared benchmark folder."""
-    return _benchmark_paths(
-        spec, lambda item: sorted((CHAO_DIR / "instances").glob(f"{item}.*.txt")), "--chao", "a Chao set name (p1..p7)"
-    )
+    """Chao files from a folder, a file, set names (p4,p7) or file names (p4.2.d) of benchmarks/top_chao."""
+
+    def find(item: str) -> list[Path]:
+        folder = CHAO_DIR / "instances"
+        return sorted(folder.glob(f"{item}.*.txt")) or sorted(folder.glob(f"{item}.txt"))
+
+    return _benchmark_paths(spec, find, "--chao", "a Chao set (p1..p7) or file name (p4.2.d)")
 
 
 def _toptw_paths(spec: str) -> list[Path]:
