@@ -60,7 +60,7 @@ class RoutePool:
     ``add`` is called from a search's inner loop, so it only keys and stores; ``max_routes`` bounds
     memory and the packing's work: past it, the half of lowest prize is dropped."""
 
-    def __init__(self, instance: Instance, max_routes: int = 50_000) -> None:
+    def __init__(self, instance: Instance, max_routes: int = 30_000) -> None:
         if max_routes < 1:
             raise ValueError("max_routes must be >= 1.")
         self._classes = uav_classes(instance)
