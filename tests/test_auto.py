@@ -106,6 +106,18 @@ def test_a_chao_kind_mission_gets_restarts_and_a_strict_second_search(monkeypatc
     assert AutoPlanner().max_perturbations == 50  # the shipped setting (docs/benchmarks.md)
 
 
+def test_the_continuation_in_parts_is_warm_started_part_after_part(monkeypatch, chao_dir):
+    """With ``pack_rounds`` = 2 the continuation runs twice, each part warm-started (and each
+    followed by a recombination); without the recombination it is one part whatever the rounds."""
+    started = _searches(monkeypatch)
+    instance = read_chao(chao_dir / "instances" / "p4.3.b.txt")
+    AutoPlanner(pack_rounds=2).solve(instance, 2.0, 0)
+    assert [search[3] for search in started] == [False, False, True, True]
+    started.clear()
+    AutoPlanner(pack_rounds=2, pack_share=None).solve(instance, 2.0, 0)
+    assert [search[3] for search in started] == [False, False, True]
+
+
 def test_the_larger_perturbations_wait_for_long_routes(monkeypatch, chao_dir):
     """Below ``perturb_from`` targets per UAV (p4.3.b: 98 targets, 3 UAVs, about 33 each) the
     searches keep PyVRP's perturbations, and get the larger ones from there on."""
@@ -174,6 +186,7 @@ def test_pyvrp_gets_the_restarts_and_the_penalty_cap_it_is_given():
         ({"strict_penalty": 0.0}, "strict_penalty must be positive"),
         ({"strict_penalty": float("inf")}, "strict_penalty must be positive"),
         ({"pack_share": 0.5}, "pack_share must be in"),
+        ({"pack_rounds": 0}, "pack_rounds must be >= 1"),
     ],
 )
 def test_auto_search_options_are_checked(options, message):

@@ -157,6 +157,9 @@ class AutoPlanner:
         searches' routes takes (:func:`~models.search.set_packing.pack_routes`: the best plan made
         of routes the searches visited, once before the continuation and once at the end), in
         (0, 0.5); ``None``: no recombination.
+    pack_rounds
+        On such a mission, the parts the continuation is cut into, each warm-started from the best
+        plan so far and followed by a recombination (1: one continuation, recombined at the end).
     construction_share
         Most of the time limit the insertion construction of a small mission may take, in
         (0, 1); it stops early with a feasible partial plan (it needs 0.01 s at N = 100).
@@ -179,6 +182,7 @@ class AutoPlanner:
     perturb_from: float = 20.0
     strict_penalty: float | None = 1e7
     pack_share: float | None = 0.05
+    pack_rounds: int = 1
     iterations: int | None = None
     workers: int = 1
     on_progress: Callable[[str, float | None], None] | None = None
@@ -202,6 +206,8 @@ class AutoPlanner:
             raise ValueError("strict_penalty must be positive and finite (or None).")
         if self.pack_share is not None and not 0 < self.pack_share < 0.5:
             raise ValueError("pack_share must be in (0, 0.5) (or None).")
+        if self.pack_rounds < 1:
+            raise ValueError("pack_rounds must be >= 1.")
 
     def choose(self, instance: Instance) -> Planner:
         """The search planner for ``instance``: ``pyvrp`` below ``large_targets`` targets and for
@@ -269,14 +275,17 @@ class AutoPlanner:
                     plans.append(Plan(packed, "auto"))
 
         recombine(time.perf_counter() + pack_s)
-        # 3. Continuation from the best plan so far, for what is left (elsewhere only after a collapse).
-        base = max(reversed(plans), key=objective)  # ties: the latest search's plan
-        left = deadline.left() - _MARGIN_SHARE * time_limit - pack_s
+        # 3. Continuation from the best plan so far, for what is left (elsewhere only after a collapse);
+        # with the recombination in ``pack_rounds`` parts, each followed by one.
         collapsed = objective(plans[-1]) <= objective(plans[0])
-        if left > _MIN_SEARCH_S and (top or collapsed):
-            solved = search.solve(instance, left, seed + len(colds), initial=base, pool=pool)
-            plans.append(_timed_feasible(instance, solved))
-        recombine(deadline.at - _MARGIN_SHARE * time_limit)
+        rounds = self.pack_rounds if pool is not None else 1
+        for r in range(rounds):
+            base = max(reversed(plans), key=objective)  # ties: the latest plan
+            left = (deadline.left() - _MARGIN_SHARE * time_limit - (rounds - r) * pack_s) / (rounds - r)
+            if left > _MIN_SEARCH_S and (top or collapsed):
+                solved = search.solve(instance, left, seed + len(colds) + r, initial=base, pool=pool)
+                plans.append(_timed_feasible(instance, solved))
+            recombine(time.perf_counter() + pack_s if r < rounds - 1 else deadline.at - _MARGIN_SHARE * time_limit)
         # 4. Choice by the exact J (ties: the latest plan).
         best = max(reversed(plans), key=objective)
         return Plan(best.routes, self.name, deadline.elapsed())
