@@ -272,12 +272,12 @@ class AutoPlanner:
             if pool is not None and until - time.perf_counter() > _MIN_SEARCH_S:
                 best = max(reversed(plans), key=objective)
                 if (packed := pack_routes(instance, pool, best.routes, until)) is not None:
-                    plans.append(Plan(packed, "auto"))
+                    plans.append(Plan(packed))
 
+        collapsed = objective(plans[-1]) <= objective(plans[0])  # the last search against the construction
         recombine(time.perf_counter() + pack_s)
         # 3. Continuation from the best plan so far, for what is left (elsewhere only after a collapse);
         # with the recombination in ``pack_rounds`` parts, each followed by one.
-        collapsed = objective(plans[-1]) <= objective(plans[0])
         rounds = self.pack_rounds if pool is not None else 1
         for r in range(rounds):
             base = max(reversed(plans), key=objective)  # ties: the latest plan
