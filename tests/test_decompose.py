@@ -105,7 +105,7 @@ def test_decompose_serves_a_range_bound_mission_as_pyvrp_does():
     instance = regime_set("light", 300, 10, 1, seed=3)[0]
     whole = PyVRPPlanner(max_iterations=300).solve(instance, 30, 0)
     assert evaluate(instance, whole).served == 300
-    planner = DecomposePlanner(group_size=3, max_targets=60, min_pool=30, rounds=4, iterations=100)
+    planner = DecomposePlanner(group_size=3, max_targets=60, range_pool=30, rounds=4, range_iterations=100)
     plan = planner.solve(instance, 30, 0)
     assert violations(instance, plan) == []
     assert evaluate(instance, plan).served == 300
@@ -180,12 +180,42 @@ def test_empty_mission_gives_the_empty_plan():
         ({"iterations": 0}, "iterations must be >= 1"),
         ({"workers": 0}, "workers must be >= 1"),
         ({"rounds": -1}, "rounds must be >= 0"),
+        ({"range_iterations": 0}, "range_iterations must be >= 1"),
+        ({"range_pool": -1}, "min_pool and range_pool must be >= 0"),
+        ({"full_use": 0.0}, r"full_use must be in \(0, 1\]"),
     ],
 )
 def test_bad_options_are_named(options, message):
     """Each bad option raises ValueError naming the field."""
     with pytest.raises(ValueError, match=message):
         DecomposePlanner(**options)
+
+
+@pytest.mark.parametrize(
+    ("regime", "full_use", "pools"),
+    [
+        ("light", 0.9, [20, 20]),  # the demands fit the fleet's capacity: the range binds from the start
+        ("paper", 0.01, [10, 10]),  # the payload binds and the construction uses it
+        ("paper", 1.0, [10, 20]),  # ... unless its routes leave payload unused: then from round 1 on
+    ],
+)
+def test_range_bound_missions_keep_the_larger_pool_and_solves(monkeypatch, regime, full_use, pools):
+    """Each round's sub-problems get ``min_pool`` and ``iterations`` where the payload binds, else
+    ``range_pool`` and ``range_iterations``."""
+    import models.planners.decompose as decompose
+
+    seen: list[int] = []
+
+    def spy(state, anchors, groups, max_targets, min_pool):
+        seen.append(min_pool)
+        return sub_problems(state, anchors, groups, max_targets, min_pool)
+
+    monkeypatch.setattr(decompose, "sub_problems", spy)
+    instance = regime_set(regime, 120, 4, 1, seed=5)[0]
+    planner = replace(QUICK, min_pool=10, range_pool=20, rounds=2, full_use=full_use)
+    plan = planner.solve(instance, 30, 0)
+    assert seen == pools
+    assert violations(instance, plan) == []
 
 
 def test_registry_options_set_the_fields():

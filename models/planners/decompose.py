@@ -23,6 +23,12 @@ mission and improves it until the time limit (Eq. (1) objective throughout):
    over the same rounds without it; run once at the end it beat running it after
    every round (the rounds lost more than it gave) and once halfway as well.
 
+Sub-problem size (``max_targets`` 300, ``min_pool`` 100) and solve length (``iterations`` 150) were
+measured on the paper's missions at N = 3000, K = 40, 30 s: J 1154.2 on the mean of five against
+1149.8 with 400 / 200 / 300 (more rounds in the same time); where the range binds rather than the
+payload (:func:`_payload_spare`) the larger pool and solves (``range_pool``, ``range_iterations``)
+stay, as measured on range-bound missions (docs/benchmarks.md, "Smaller sub-problems").
+
 The groups of one round are independent (no shared UAV or target), so they are
 solved by ``workers`` processes; their results are offered in group order, so the
 plan does not depend on the number of workers. With ``rounds`` set and the clock
@@ -51,6 +57,7 @@ import numpy as np
 
 from ..problem import Instance, Plan
 from ..repair import repair_routes
+from .auto import payload_binds
 from .base import Deadline
 from .exchange import exchange
 from .pyvrp_planner import PyVRPPlanner
@@ -79,11 +86,18 @@ class DecomposePlanner:
         Must be >= 1.
     min_pool
         Unserved targets a sub-problem offers its group even when its routes fill
-        ``max_targets`` (range-bound missions, where a UAV serves 50-100 light targets).
-        Must be >= 0.
+        ``max_targets``. Must be >= 0.
     iterations
         PyVRP iterated-local-search iterations per sub-problem solve (the work limit
         of one solve). Must be >= 1.
+    range_pool, range_iterations
+        ``min_pool`` and ``iterations`` where the range binds rather than the payload: from the
+        construction on when the targets' demands fit the fleet's capacity, else from the first
+        improvement round on when the construction's routes use less than ``full_use`` of the
+        fleet's payload on the mean (a far cluster, light targets: a UAV serves 50-100 of them,
+        and the larger pool and longer solves were measured better there; see the module notes).
+    full_use
+        Mean capacity use below which the payload is taken not to bind, in (0, 1].
     rounds
         Rounds in all, the first being the construction (so 1 returns the
         construction); 0 means until the time limit.
@@ -101,20 +115,25 @@ class DecomposePlanner:
 
     name: str = "decompose"
     group_size: int = 6
-    max_targets: int = 400
-    min_pool: int = 200
-    iterations: int = 300
+    max_targets: int = 300
+    min_pool: int = 100
+    iterations: int = 150
+    range_pool: int = 200
+    range_iterations: int = 300
+    full_use: float = 0.9
     rounds: int = 0
     workers: int = 1
     exchange_share: float = 0.1
     on_progress: Callable[[str, float | None], None] | None = None
 
     def __post_init__(self) -> None:
-        for field in ("group_size", "max_targets", "iterations", "workers"):
+        for field in ("group_size", "max_targets", "iterations", "range_iterations", "workers"):
             if getattr(self, field) < 1:
                 raise ValueError(f"{field} must be >= 1.")
-        if self.min_pool < 0:
-            raise ValueError("min_pool must be >= 0.")
+        if self.min_pool < 0 or self.range_pool < 0:
+            raise ValueError("min_pool and range_pool must be >= 0.")
+        if not 0 < self.full_use <= 1:
+            raise ValueError("full_use must be in (0, 1].")
         if self.rounds < 0:
             raise ValueError("rounds must be >= 0 (0: until the time limit).")
         if not 0 <= self.exchange_share < 1:
@@ -130,25 +149,29 @@ class DecomposePlanner:
         stop_at = end_at - self.exchange_share * time_limit  # the rounds end here, the exchange at end_at
         anchors = sweep_anchors(instance)
         pool = _pool(self.workers)
+        range_binds = not payload_binds(instance)
         try:
             round_ = 0
             while time.perf_counter() < stop_at - _MIN_SOLVE_S and (self.rounds == 0 or round_ < self.rounds):
                 # 1. Group neighbouring UAVs (round 0: sweep sectors; then route barycentres).
                 rng = np.random.default_rng([seed, round_])
                 groups = group_uavs(anchors, self.group_size, rng)
-                problems = sub_problems(state, anchors, groups, self.max_targets, self.min_pool)
+                pool_size, iterations = (
+                    (self.range_pool, self.range_iterations) if range_binds else (self.min_pool, self.iterations)
+                )
+                problems = sub_problems(state, anchors, groups, self.max_targets, pool_size)
                 # 2. Solve the independent sub-problems (warm-started from their current routes).
                 seeds = rng.integers(0, 2**31, size=len(problems))
                 warm = round_ > 0
                 stops = _fair_stops(time.perf_counter(), stop_at, len(problems), self.workers)
-                tasks = [
-                    (p, stop, int(s), self.iterations, warm) for p, stop, s in zip(problems, stops, seeds, strict=True)
-                ]
+                tasks = [(p, stop, int(s), iterations, warm) for p, stop, s in zip(problems, stops, seeds, strict=True)]
                 results = pool.map(_solve, tasks) if pool is not None else map(_solve, tasks)
                 # 3. Accept each group's routes, in group order, where J does not drop.
                 for problem, routes in zip(problems, results, strict=True):
                     state.offer(problem.uavs.tolist(), [tuple(problem.targets[list(r)]) for r in routes])
                 anchors = state.anchors(anchors)
+                if round_ == 0:
+                    range_binds = range_binds or _payload_spare(state, self.full_use)
                 if self.on_progress is not None:
                     self.on_progress("construction" if round_ == 0 else f"round {round_}", state.objective())
                 round_ += 1
@@ -164,6 +187,13 @@ class DecomposePlanner:
         if instance.timing is not None:  # the one timing rule is the judge (a no-op on a feasible plan)
             return Plan(repair_routes(instance, state.routes), self.name, deadline.elapsed())
         return state.plan(self.name, deadline.elapsed())
+
+
+def _payload_spare(state: PlanState, full_use: float) -> bool:
+    """Whether the plan's UAVs of finite capacity use less than ``full_use`` of it on the mean."""
+    capacity = state.instance.capacity
+    finite = np.isfinite(capacity)
+    return not finite.any() or float((state.load[finite] / capacity[finite]).mean()) < full_use
 
 
 def _fair_stops(now: float, stop_at: float, tasks: int, workers: int) -> list[float]:
