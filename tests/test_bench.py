@@ -441,3 +441,26 @@ def test_scripts_import_as_modules(path):
 
     module = importlib.import_module(f"scripts.{path.stem}")
     assert callable(module.main)
+
+
+def test_chao_summary_against_the_proved_values():
+    """A proved value below the BKS (the optimum of a row whose reference is wrong) gives an overall
+    row with that instance's gap taken to it; a proved value at or above the BKS changes nothing."""
+    bks = {"p1.2.a": 0.0, "p1.2.b": 15.0, "p2.3.c": 20.0}
+    markdown, rows = chao_table(chao_records(), bks, proved={"p1.2.b": 12.0, "p2.3.c": 20.0})
+    summary = {(r["set"], r["planner"]): r for r in rows if r["row"] == "summary"}
+    fixed = summary["all, proved values", "X"]
+    assert (fixed["instances"], fixed["matched"], fixed["max_gap_pct"]) == (3, 3, 0.0)  # 12 of 12 on p1.2.b
+    assert summary["all", "X"]["max_gap_pct"] == pytest.approx(20.0)  # the BKS rows stay as they were
+    assert "all, proved values: gaps to the proved value where it is below the BKS: p1.2.b 12" in markdown
+    _, rows = chao_table(chao_records(), bks, proved={"p2.3.c": 25.0})
+    assert not [r for r in rows if r.get("set") == "all, proved values"]
+
+
+def test_shipped_proved_values(chao_dir):
+    """benchmarks/top_chao/suspect.csv carries the value proved for each of its six rows."""
+    from models.bench.runs import read_proved
+
+    proved = read_proved(chao_dir / "suspect.csv")
+    assert proved == {"p1.3.h": 70, "p1.3.o": 205, "p2.3.h": 165, "p5.3.e": 95, "p5.3.f": 110, "p6.4.k": 528}
+    assert read_proved(chao_dir / "absent.csv") == {}

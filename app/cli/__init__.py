@@ -15,6 +15,7 @@ import sys
 from app.cli.args import REGIME_HELP, REGIME_NAMES, CliError, int_list, name_list, pair_list, positive_float, size_list
 from app.cli.commands import (
     cmd_bench,
+    cmd_bench_bound,
     cmd_bench_large,
     cmd_bench_service,
     cmd_bench_throughput,
@@ -67,6 +68,23 @@ def _bench_kinds(bench: argparse.ArgumentParser) -> None:
     p.add_argument("--key", default="", help="client key (Authorization: Bearer), when the service has keys")
     p.set_defaults(func=cmd_bench_service)
 
+    p = kinds.add_parser(
+        "bound",
+        help="a proven upper bound on the prize of Chao files (column generation, CP-SAT pricing) against bks.csv",
+    )
+    p.add_argument("--chao", required=True, help="as for bench: folder, files, set names or file names (p1.3.o)")
+    p.add_argument("--time-limit", type=positive_float, default=60.0, help="seconds per file (default 60)")
+    p.add_argument("--workers", type=int, default=2, help="CP-SAT search workers of the pricing (default 2)")
+    p.add_argument(
+        "--warm-start",
+        default="auto@3",
+        help="NAME@SECONDS: a planner whose plan joins the routes, so the best plan found is at least its "
+        "(default auto@3; none: no plan)",
+    )
+    p.add_argument("--bks", help="reference values (default benchmarks/top_chao/bks.csv)")
+    p.add_argument("--markdown", help="write the table as Markdown here")
+    p.set_defaults(func=cmd_bench_bound)
+
     p = kinds.add_parser("throughput", help="batched inference rate of the learned router (greedy and POMO-8), CPU")
     p.add_argument("--targets", type=int, default=40, help="targets per single-UAV sub-problem (default 40)")
     p.add_argument("--count", type=int, default=512, help="sub-problems per batched call (default 512)")
@@ -108,9 +126,11 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "bench",
-        help="compare planners (the paper's Tables 2-3, or Chao gaps); bench large | service | throughput: the others",
+        help="compare planners (the paper's Tables 2-3, or Chao gaps); "
+        "bench large | service | throughput | bound: the others",
         description="Without KIND: planners on generated sets or Chao files. "
-        "With KIND (large, service, throughput): that benchmark; `uavplan bench KIND --help` lists its options.",
+        "With KIND (large, service, throughput, bound): that benchmark; "
+        "`uavplan bench KIND --help` lists its options.",
     )
     p.add_argument(
         "--planners",
@@ -137,7 +157,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--bks",
         help="reference values for --chao (default benchmarks/top_chao/bks.csv; a suspect.csv beside it lists "
-        "the rows in doubt, summarised apart as well) or for --toptw (instance,uavs,prize; default "
+        "the rows in doubt, summarised apart as well, and their proved values, summarised against them) or for "
+        "--toptw (instance,uavs,prize; default "
         "benchmarks/toptw/opt_m1.csv)",
     )
     p.add_argument(

@@ -155,7 +155,9 @@ def cmd_bench(args) -> None:
     from models.io import read_instance
 
     if not args.planners:
-        raise CliError("bench: --planners is required (or name a benchmark: uavplan bench {large,service,throughput})")
+        raise CliError(
+            "bench: --planners is required (or name a benchmark: uavplan bench {large,service,throughput,bound})"
+        )
     limits = _planner_limits(args.planners, args.time_limit)
     if args.toptw:
         if args.chao:
@@ -184,7 +186,8 @@ def cmd_bench(args) -> None:
         bks_path = Path(args.bks) if args.bks else CHAO_DIR / "bks.csv"
         # The rows in doubt beside the BKS table (benchmarks/top_chao/suspect.csv), if there are any.
         suspect = runs.read_suspect(bks_path.parent / "suspect.csv")
-        markdown, rows = tables.chao_table(records, runs.read_bks(bks_path), suspect)
+        proved = runs.read_proved(bks_path.parent / "suspect.csv")  # optima proved by `bench bound`
+        markdown, rows = tables.chao_table(records, runs.read_bks(bks_path), suspect, proved)
     else:
         markdown, rows = tables.factorial_table(records, args.pairs)
     header = f"Command: `uavplan {args.command_line}`\n\n"
@@ -195,6 +198,55 @@ def cmd_bench(args) -> None:
         runs.write_csv(rows, args.csv)
     if args.records:
         runs.write_csv([r.__dict__ for r in records], args.records)
+
+
+def cmd_bench_bound(args) -> None:
+    from models.bench.runs import read_bks
+    from models.bench.top_bound import prize_upper_bound
+    from models.io import read_instance
+
+    if args.workers < 1:
+        raise CliError("--workers must be at least 1")
+    bks_path = Path(args.bks) if args.bks else CHAO_DIR / "bks.csv"
+    bks = read_bks(bks_path) if bks_path.is_file() else {}
+    head = "| instance | reference | upper bound | best plan found | status | seconds | verdict |"
+    lines = [head, "|" + " --- |" * 7]
+    name, _, seconds = args.warm_start.partition("@")
+    planner = None
+    if name != "none":
+        from models.planners import get_planner
+
+        planner = _planner(get_planner, name)
+        try:
+            warm_s = positive_float(seconds) if seconds else 3.0
+        except argparse.ArgumentTypeError as exc:
+            raise CliError(f"--warm-start: {args.warm_start}: time limit {exc}") from None
+    for path in _chao_paths(args.chao):
+        instance = read_instance(path)
+        routes = planner.solve(instance, warm_s, 0).routes if planner is not None else ()
+        try:
+            result = prize_upper_bound(instance, args.time_limit, args.workers, routes)
+        except ValueError as exc:
+            raise CliError(f"{path}: {exc}") from None
+        print(result.line(), flush=True)
+        reference = bks.get(instance.name)
+        if reference is None:
+            verdict = "no reference"
+        elif reference > result.bound + 1e-9:
+            verdict = "reference above the bound: no plan reaches it"
+        elif result.proved_optimal and reference == result.bound:
+            verdict = "reference is the optimum"
+        else:
+            verdict = "reference within the bound"
+        shown = "–" if reference is None else f"{reference:g}"
+        lines.append(
+            f"| {instance.name} | {shown} | {result.bound:g} | {result.best:g} | {result.status} | "
+            f"{result.wall_s:.1f} | {verdict} |"
+        )
+    markdown = "\n".join(lines)
+    print(markdown)
+    if args.markdown:
+        Path(args.markdown).write_text(f"Command: `uavplan {args.command_line}`\n\n" + markdown + "\n")
 
 
 def cmd_bench_large(args) -> None:

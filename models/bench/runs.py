@@ -30,6 +30,7 @@ __all__ = [
     "default_set_name",
     "one_thread_per_worker",
     "read_bks",
+    "read_proved",
     "read_records",
     "read_suspect",
     "run",
@@ -264,6 +265,23 @@ def read_suspect(path) -> frozenset[str]:
         if reader.fieldnames is None or "instance" not in reader.fieldnames:
             raise ValueError(f"{path}: expected the column 'instance'.")
         return frozenset(row["instance"] for row in reader)
+
+
+def read_proved(path) -> dict[str, float]:
+    """The ``proved`` column of a CSV with an ``instance`` column (``benchmarks/top_chao/suspect.csv``:
+    each row's optimum or proved upper bound, ``uavplan bench bound``); none for an absent file or
+    column, or an empty cell."""
+    path = Path(path)
+    if not path.exists():
+        return {}
+    with path.open(newline="") as handle:
+        reader = csv.DictReader(handle)
+        if reader.fieldnames is None or "proved" not in reader.fieldnames:
+            return {}
+        try:
+            return {row["instance"]: float(row["proved"]) for row in reader if row["proved"].strip()}
+        except ValueError as exc:
+            raise ValueError(f"{path}: column 'proved': {exc}") from None
 
 
 def write_csv(rows: Iterable[Mapping | Record], path) -> None:

@@ -195,6 +195,8 @@ def factorial_table(records: Iterable, pairs: Sequence[tuple[str, str]] = ()) ->
 # -- Chao TOP benchmark ------------------------------------------------------------
 #: The set of the summary row without the suspect instances.
 _SUSPECT_APART = "all but suspect"
+#: The set of the summary row whose gaps are taken to a proved value where it is below the BKS.
+_PROVED = "all, proved values"
 
 
 def _gap_summary(runs: list[dict]) -> dict:
@@ -221,7 +223,12 @@ def _chao_summary(set_name: str, planner: str, runs: list[dict]) -> dict:
     }
 
 
-def chao_table(records: Iterable, bks: Mapping[str, float], suspect: Collection[str] = ()) -> tuple[str, list[dict]]:
+def chao_table(
+    records: Iterable,
+    bks: Mapping[str, float],
+    suspect: Collection[str] = (),
+    proved: Mapping[str, float] | None = None,
+) -> tuple[str, list[dict]]:
     """Gap to the best known solution (BKS) on the Chao TOP benchmark.
 
     Each run's gap is ``(bks - prize) / bks * 100`` (:func:`bks_gap`; 0 when
@@ -229,7 +236,9 @@ def chao_table(records: Iterable, bks: Mapping[str, float], suspect: Collection[
     ``set_name``) and overall, each planner's mean and largest gap, how many
     instances it matched (prize >= BKS), and its feasible runs and mean time;
     with ``suspect`` instances (BKS values in doubt) that ran, also overall
-    without them (set ``"all but suspect"``).
+    without them (set ``"all but suspect"``); with ``proved`` values (an optimum or an upper bound
+    proved for an instance, :mod:`models.bench.top_bound`) below the BKS of instances that ran, also
+    overall with those instances' gaps taken to the proved value (set ``"all, proved values"``).
     The notes list runs without a BKS (left out of the means), infeasible
     runs, and prizes above the BKS (a newer BKS matched, if feasible).
 
@@ -284,6 +293,14 @@ def chao_table(records: Iterable, bks: Mapping[str, float], suspect: Collection[
     if ran:
         for p in planners:
             groups[_SUSPECT_APART, p] = [row for row in groups["all", p] if row["instance"] not in suspect]
+    below = {i: v for i, v in (proved or {}).items() if v < bks.get(i, math.inf)}
+    corrected = sorted({row["instance"] for row in runs} & set(below), key=_natural)
+    if corrected:
+        for p in planners:
+            groups[_PROVED, p] = [
+                {**row, "gap_pct": bks_gap(row["prize"], below[row["instance"]])} if row["instance"] in below else row
+                for row in groups["all", p]
+            ]
     summary = [_chao_summary(s, p, group) for (s, p), group in groups.items() if group]
     header = ["Set", "Planner", "Instances", "Mean gap %", "Max gap %", "BKS matched", "Feasible", "Time (s)"]
     lines = [
@@ -314,6 +331,9 @@ def chao_table(records: Iterable, bks: Mapping[str, float], suspect: Collection[
     blocks.append("### Per instance\n\n" + markdown_table(header, lines))
     if ran:
         notes.append(f"{_SUSPECT_APART}: without the {len(ran)} instance(s) whose BKS is in doubt: {', '.join(ran)}")
+    if corrected:
+        values = ", ".join(f"{i} {below[i]:g}" for i in corrected)
+        notes.append(f"{_PROVED}: gaps to the proved value where it is below the BKS: {values}")
     if notes:
         blocks.append("### Notes\n\n" + "\n".join(f"- {note}" for note in notes))
     return "\n\n".join(blocks) + "\n", [*runs, *summary]
