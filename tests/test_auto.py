@@ -187,9 +187,46 @@ def test_pyvrp_gets_the_restarts_and_the_penalty_cap_it_is_given():
         ({"strict_penalty": float("inf")}, "strict_penalty must be positive"),
         ({"pack_share": 0.5}, "pack_share must be in"),
         ({"pack_rounds": 0}, "pack_rounds must be >= 1"),
+        ({"exchange_share": 0.5}, "exchange_share must be in"),
+        ({"exchange_share": -0.1}, "exchange_share must be in"),
     ],
 )
 def test_auto_search_options_are_checked(options, message):
     """Restarts after fewer than one iteration, or a penalty cap that is not positive and finite, are refused."""
     with pytest.raises(ValueError, match=message):
         AutoPlanner(**options)
+
+
+@pytest.mark.parametrize("regime", ["paper", "alpha0"])
+def test_the_exchange_phase_raises_j_where_the_payload_binds(monkeypatch, regime):
+    """On a small payload-bound mission auto ends with the exchange phase on its chosen plan: J never
+    lower than the same search without it (the work limit binds: the same searches), the plan feasible."""
+    import models.planners.exchange as exchange_module
+
+    calls: list[int] = []
+    real = exchange_module.exchange
+
+    def spy(instance, routes, stop_at):
+        calls.append(len(routes))
+        return real(instance, routes, stop_at)
+
+    monkeypatch.setattr(exchange_module, "exchange", spy)
+    instance = regime_set(regime, 150, 4, 1, seed=13)[0]
+    assert instance.demand.sum() > instance.capacity.sum()  # the payload binds
+    without = AutoPlanner(iterations=150, exchange_share=0.0).solve(instance, 20.0, 0)
+    assert calls == []
+    plan = AutoPlanner(iterations=150).solve(instance, 20.0, 0)
+    assert calls == [4]
+    assert violations(instance, plan) == []
+    assert evaluate(instance, plan).objective >= evaluate(instance, without).objective - 1e-9
+
+
+def test_no_exchange_phase_where_the_range_binds(monkeypatch):
+    """Light demands (the payload cannot bind): the exchange found nothing there, and auto skips it."""
+    import models.planners.exchange as exchange_module
+
+    calls: list[int] = []
+    monkeypatch.setattr(exchange_module, "exchange", lambda instance, routes, stop_at: calls.append(1) or routes)
+    instance = regime_set("light", 60, 4, 1, seed=13)[0]
+    AutoPlanner(iterations=50).solve(instance, 20.0, 0)
+    assert calls == []

@@ -65,6 +65,12 @@ Chao files some all-files run had missed (10 s, one run each, two files at a tim
 session), the best known value was matched on 61 with it and 47 without (better on 21 files,
 worse on 1; prize summed 77,595 against 77,533); on all 387 files on 362, mean gap 0.10 %.
 
+Where the payload binds on a small mission, the last ``exchange_share`` of the time goes to the
+exchange phase of ``decompose`` (:func:`models.planners.exchange.exchange`) on the chosen plan: insert
+and swap moves of unserved targets, which PyVRP does not make. Run on the same plans, it raised J by
+0.8-2.1 on five ``alpha0`` missions of N = 300, K = 6 (J about 147) and by up to 0.5 on five
+``paper`` missions of N = 200, and found nothing where the range binds (the Chao files).
+
 Large missions (from ``large_targets`` on) go to the decomposition planner
 (:mod:`models.planners.decompose`) when the fleet's payload binds (the targets' demands add up
 to more than the fleet's capacity: the paper's regime), since PyVRP on the whole mission stalls
@@ -160,6 +166,11 @@ class AutoPlanner:
     pack_rounds
         On such a mission, the parts the continuation is cut into, each warm-started from the best
         plan so far and followed by a recombination (1: one continuation, recombined at the end).
+    exchange_share
+        On a small mission whose payload binds (:func:`payload_binds`), the share of the time limit
+        kept for the exchange phase at the end: insert and swap moves of unserved targets over the
+        chosen plan (:func:`~models.planners.exchange.exchange`, as ``decompose`` ends), in [0, 0.5);
+        0: none. Elsewhere (the range binds) it found nothing to gain.
     construction_share
         Most of the time limit the insertion construction of a small mission may take, in
         (0, 1); it stops early with a feasible partial plan (it needs 0.01 s at N = 100).
@@ -183,6 +194,7 @@ class AutoPlanner:
     strict_penalty: float | None = 1e7
     pack_share: float | None = 0.05
     pack_rounds: int = 1
+    exchange_share: float = 0.03
     iterations: int | None = None
     workers: int = 1
     on_progress: Callable[[str, float | None], None] | None = None
@@ -208,6 +220,8 @@ class AutoPlanner:
             raise ValueError("pack_share must be in (0, 0.5) (or None).")
         if self.pack_rounds < 1:
             raise ValueError("pack_rounds must be >= 1.")
+        if not 0 <= self.exchange_share < 0.5:
+            raise ValueError("exchange_share must be in [0, 0.5).")
 
     def choose(self, instance: Instance) -> Planner:
         """The search planner for ``instance``: ``pyvrp`` below ``large_targets`` targets and for
@@ -230,10 +244,14 @@ class AutoPlanner:
             plan = _timed_feasible(instance, self.choose(instance).solve(instance, time_limit, seed))
             return Plan(plan.routes, self.name, deadline.elapsed())
         from ..search.set_packing import RoutePool, pack_routes
+        from .exchange import exchange
         from .insertion import CheapestInsertionPlanner
         from .pyvrp_planner import PyVRPPlanner
         from .uav_groups import PlanState
 
+        # 5. below: the exchange phase, where the payload binds, after the searches' own deadline.
+        polish = self.exchange_share > 0 and payload_binds(instance)
+        searches = Deadline.ending_at(deadline.at - self.exchange_share * time_limit) if polish else deadline
         search = PyVRPPlanner(max_iterations=self.iterations)
         colds: tuple[PyVRPPlanner, ...] = (search,)
         top = prize_only_range_bound(instance)
@@ -259,11 +277,11 @@ class AutoPlanner:
         # share of the time left; elsewhere the one search gets it all, unless halfway through it
         # has not beaten the construction (``floor``: it has collapsed, and stops there).
         for j, cold in enumerate(colds):
-            if deadline.left() > _MIN_SEARCH_S:
+            if searches.left() > _MIN_SEARCH_S:
                 if top:  # the two recombinations' time held back
-                    budget, floor = (deadline.left() - 2 * pack_s) / (len(colds) + 1 - j), None
+                    budget, floor = (searches.left() - 2 * pack_s) / (len(colds) + 1 - j), None
                 else:  # PyVRP keeps its own margin: a search not followed by another needs no more
-                    budget, floor = deadline.left(), plans[0]
+                    budget, floor = searches.left(), plans[0]
                 solved = cold.solve(instance, budget, seed + j, floor=floor, pool=pool)
                 plans.append(_timed_feasible(instance, solved))
 
@@ -281,13 +299,19 @@ class AutoPlanner:
         rounds = self.pack_rounds if pool is not None else 1
         for r in range(rounds):
             base = max(reversed(plans), key=objective)  # ties: the latest plan
-            left = (deadline.left() - _MARGIN_SHARE * time_limit - (rounds - r) * pack_s) / (rounds - r)
+            left = (searches.left() - _MARGIN_SHARE * time_limit - (rounds - r) * pack_s) / (rounds - r)
             if left > _MIN_SEARCH_S and (top or collapsed):
                 solved = search.solve(instance, left, seed + len(colds) + r, initial=base, pool=pool)
                 plans.append(_timed_feasible(instance, solved))
-            recombine(time.perf_counter() + pack_s if r < rounds - 1 else deadline.at - _MARGIN_SHARE * time_limit)
+            recombine(time.perf_counter() + pack_s if r < rounds - 1 else searches.at - _MARGIN_SHARE * time_limit)
         # 4. Choice by the exact J (ties: the latest plan).
         best = max(reversed(plans), key=objective)
+        # 5. Exchange: better unserved targets in place of served ones (never lowers J, keeps the plan
+        # feasible, on a timed mission in time too); PyVRP makes no such swap (it would drop a prize first).
+        if polish:
+            best = _timed_feasible(
+                instance, Plan(exchange(instance, best.routes, deadline.at - _MARGIN_SHARE * time_limit))
+            )
         return Plan(best.routes, self.name, deadline.elapsed())
 
 
