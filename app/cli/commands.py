@@ -134,7 +134,7 @@ def cmd_bench_toptw(args, limits: dict[str, float]) -> None:
         )
 
 
-def _planner_limits(items: list[str], default: float) -> dict[str, float]:
+def _planner_limits(items: list[str], default: float, flag: str = "--planners") -> dict[str, float]:
     """Planner name -> its own time limit (``NAME@SECONDS``), else ``default``; unknown names are errors."""
     from models.planners import get_planner
 
@@ -144,7 +144,7 @@ def _planner_limits(items: list[str], default: float) -> dict[str, float]:
         try:
             limits[name] = positive_float(seconds) if seconds else default
         except argparse.ArgumentTypeError as exc:
-            raise CliError(f"--planners: {item}: time limit {exc}") from None
+            raise CliError(f"{flag}: {item}: time limit {exc}") from None
         _planner(get_planner, name)
     return limits
 
@@ -211,16 +211,12 @@ def cmd_bench_bound(args) -> None:
     bks = read_bks(bks_path) if bks_path.is_file() else {}
     head = "| instance | reference | upper bound | best plan found | status | seconds | verdict |"
     lines = [head, "|" + " --- |" * 7]
-    name, _, seconds = args.warm_start.partition("@")
-    planner = None
-    if name != "none":
+    planner, warm_s = None, 0.0
+    if args.warm_start != "none":
         from models.planners import get_planner
 
-        planner = _planner(get_planner, name)
-        try:
-            warm_s = positive_float(seconds) if seconds else 3.0
-        except argparse.ArgumentTypeError as exc:
-            raise CliError(f"--warm-start: {args.warm_start}: time limit {exc}") from None
+        ((name, warm_s),) = _planner_limits([args.warm_start], 3.0, "--warm-start").items()  # NAME@SECONDS, checked
+        planner = get_planner(name)
     for path in _chao_paths(args.chao):
         instance = read_instance(path)
         routes = planner.solve(instance, warm_s, 0).routes if planner is not None else ()

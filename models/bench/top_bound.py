@@ -37,6 +37,7 @@ import numpy as np
 
 from ..metric import EuclideanMetric
 from ..problem import Instance
+from ..search.set_packing import uav_classes
 
 __all__ = ["SCALE", "PrizeBound", "prize_upper_bound"]
 
@@ -108,9 +109,10 @@ def prize_upper_bound(
     started = time.perf_counter()
     stop_at = started + time_limit
     classes = _classes(instance)
-    # Columns: (class index, targets, true length); singletons first (each feasible on its own).
+    # Columns: (class index, targets); singletons first (each feasible on its own), then the plan's routes.
     columns: list[tuple[int, tuple[int, ...]]] = [(c, (i,)) for c, cls in enumerate(classes) for i in cls.reach]
-    columns += [(_class_of(instance, classes, k), tuple(r)) for k, r in enumerate(routes) if len(r) > 1]
+    index = uav_classes(instance)
+    columns += [(int(index[k]), tuple(r)) for k, r in enumerate(routes) if len(r) > 1]
     best_bound, rounds, converged = float(instance.prize[instance.prize > 0].sum()), 0, False
     while time.perf_counter() < stop_at:
         pi, mu = _duals(instance, classes, columns)
@@ -148,33 +150,18 @@ def prize_upper_bound(
 
 
 def _classes(instance: Instance) -> list[_Class]:
-    out: list[_Class] = []
-    for k in range(instance.num_uavs):
-        for j, cls in enumerate(out):
-            if _same_uav(instance, cls.uav, k):
-                out[j] = _Class(cls.uav, cls.count + 1, cls.reach)
-                break
-        else:
-            to_start = np.hypot(*(instance.xy - instance.start[k]).T)
-            to_end = np.hypot(*(instance.xy - instance.end[k]).T)
-            fits = (to_start + to_end <= instance.range[k] + _EPS) & (instance.prize > 0)
-            fits &= instance.demand <= instance.capacity[k]
-            out.append(_Class(k, 1, tuple(np.flatnonzero(fits).tolist())))
+    """The UAV classes (:func:`models.search.set_packing.uav_classes`), in class index order."""
+    index = uav_classes(instance)
+    out = []
+    for c in range(int(index.max()) + 1 if index.size else 0):
+        members = np.flatnonzero(index == c)
+        k = int(members[0])
+        to_start = np.hypot(*(instance.xy - instance.start[k]).T)
+        to_end = np.hypot(*(instance.xy - instance.end[k]).T)
+        fits = (to_start + to_end <= instance.range[k] + _EPS) & (instance.prize > 0)
+        fits &= instance.demand <= instance.capacity[k]
+        out.append(_Class(k, len(members), tuple(np.flatnonzero(fits).tolist())))
     return out
-
-
-def _class_of(instance: Instance, classes: list[_Class], k: int) -> int:
-    return next(c for c, cls in enumerate(classes) if _same_uav(instance, cls.uav, k))
-
-
-def _same_uav(instance: Instance, a: int, b: int) -> bool:
-    """UAVs a and b are interchangeable (same start, end, range and capacity)."""
-    return bool(
-        np.array_equal(instance.start[a], instance.start[b])
-        and np.array_equal(instance.end[a], instance.end[b])
-        and instance.range[a] == instance.range[b]
-        and instance.capacity[a] == instance.capacity[b]
-    )
 
 
 def _duals(instance: Instance, classes: list[_Class], columns) -> tuple[np.ndarray, np.ndarray]:
@@ -258,12 +245,11 @@ def _price(instance: Instance, cls: _Class, pi: np.ndarray, time_limit: float, w
     status = solver.solve(model)
     if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         return 0.0, float(sum(profit[i] for i in reach)), ()
+    successor = {i: j for (i, j), x in nxt.items() if solver.value(x)}  # the arcs flown, but the last
     route, node = [], s
-    while not solver.value(direct):
-        node = next(j for (i, j), x in nxt.items() if i == node and solver.value(x))
+    while node in successor:
+        node = successor[node]
         route.append(node)
-        if not any(i == node and solver.value(x) for (i, _), x in nxt.items()):
-            break
     value = float(sum(profit[i] for i in route))
     return value, solver.best_objective_bound / SCALE, tuple(route)
 

@@ -102,7 +102,7 @@ from dataclasses import dataclass, replace
 
 from ..problem import Instance, Plan, evaluate, violations
 from ..repair import repair_routes
-from .base import Deadline, Planner
+from .base import Deadline, Planner, payload_binds
 
 __all__ = ["AutoPlanner", "payload_binds", "prize_only_range_bound"]
 
@@ -111,12 +111,6 @@ _MIN_SEARCH_S = 0.05
 #: Share of the time limit held back from the last search for the choice and the margins of two
 #: PyVRP runs (measured on a loaded machine: one run ended 0.04 s past a 5 s limit without it).
 _MARGIN_SHARE = 0.02
-
-
-def payload_binds(instance: Instance) -> bool:
-    """Whether the fleet's payload can bind: the targets' demands add up to more than the UAVs'
-    capacities (Eq. (6) summed over the fleet). If not, only the range (Eq. (7)) limits the plan."""
-    return bool(instance.demand.sum() > instance.capacity.sum())
 
 
 def prize_only_range_bound(instance: Instance) -> bool:

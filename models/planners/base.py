@@ -17,10 +17,25 @@ from ..problem import Instance, Plan
 from ..repair import repair_routes
 from ..stop import Deadline
 
-__all__ = ["VIRTUAL_AGENT", "Allocator", "BatchRouter", "Deadline", "Planner", "Router", "feasible_routes"]
+__all__ = [
+    "VIRTUAL_AGENT",
+    "Allocator",
+    "BatchRouter",
+    "Deadline",
+    "Planner",
+    "Router",
+    "feasible_routes",
+    "payload_binds",
+]
 
 #: Allocation label of a target given to the virtual agent (rejected).
 VIRTUAL_AGENT = -1
+
+
+def payload_binds(instance: Instance) -> bool:
+    """Whether the fleet's payload can bind: the targets' demands add up to more than the UAVs'
+    capacities (Eq. (6) summed over the fleet). If not, only the range (Eq. (7)) limits the plan."""
+    return bool(instance.demand.sum() > instance.capacity.sum())
 
 
 @runtime_checkable

@@ -57,8 +57,7 @@ import numpy as np
 
 from ..problem import Instance, Plan
 from ..repair import repair_routes
-from .auto import payload_binds
-from .base import Deadline
+from .base import Deadline, payload_binds
 from .exchange import exchange
 from .pyvrp_planner import PyVRPPlanner
 from .uav_groups import PlanState, SubProblem, group_uavs, sub_problems, sweep_anchors
