@@ -213,7 +213,7 @@ def test_the_exchange_phase_raises_j_where_the_payload_binds(monkeypatch, regime
     monkeypatch.setattr(exchange_module, "exchange", spy)
     instance = regime_set(regime, 150, 4, 1, seed=13)[0]
     assert instance.demand.sum() > instance.capacity.sum()  # the payload binds
-    without = AutoPlanner(iterations=150, exchange_share=0.0).solve(instance, 20.0, 0)
+    without = AutoPlanner(iterations=150, exchange_share=None).solve(instance, 20.0, 0)
     assert calls == []
     plan = AutoPlanner(iterations=150).solve(instance, 20.0, 0)
     assert calls == [4]

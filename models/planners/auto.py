@@ -65,11 +65,17 @@ Chao files some all-files run had missed (10 s, one run each, two files at a tim
 session), the best known value was matched on 61 with it and 47 without (better on 21 files,
 worse on 1; prize summed 77,595 against 77,533); on all 387 files on 362, mean gap 0.10 %.
 
-Where the payload binds on a small mission, the last ``exchange_share`` of the time goes to the
-exchange phase of ``decompose`` (:func:`models.planners.exchange.exchange`) on the chosen plan: insert
-and swap moves of unserved targets, which PyVRP does not make. Run on the same plans, it raised J by
-0.8-2.1 on five ``alpha0`` missions of N = 300, K = 6 (J about 147) and by up to 0.5 on five
-``paper`` missions of N = 200, and found nothing where the range binds (the Chao files).
+Where the payload binds on a small mission, the chosen plan ends with the exchange phase of
+``decompose`` (:func:`models.planners.exchange.exchange`): insert and swap moves of unserved
+targets, which PyVRP does not make. Run on the same plans, it raised J by 0.8-2.1 on five
+``alpha0`` missions of N = 300, K = 6 (J about 147) and by up to 0.5 on five ``paper`` missions of
+N = 200, and found nothing where the range binds (the Chao files). It runs in the margin that
+PyVRP keeps at the end of its search anyway (the exchange needs 0.5-140 ms at N = 100-300), not
+in time taken from the search: PyVRP's iterated local search is the same, iteration for
+iteration, for a seed, so a search cut 3 % short (session 9) was ``pyvrp`` stopped early, and lost
+to it where the trajectory still improved in its last 3 % (``alpha0`` N = 300 mission 002, 142.20
+against 142.26; ``paper`` N = 200, behind on 2 of 5). With the search's full time, ahead on 5 of 5
+at both sizes in the same run (session 10, docs/benchmarks.md).
 
 Large missions (from ``large_targets`` on) go to the decomposition planner
 (:mod:`models.planners.decompose`) when the fleet's payload binds (the targets' demands add up
@@ -111,6 +117,9 @@ _MIN_SEARCH_S = 0.05
 #: Share of the time limit held back from the last search for the choice and the margins of two
 #: PyVRP runs (measured on a loaded machine: one run ended 0.04 s past a 5 s limit without it).
 _MARGIN_SHARE = 0.02
+#: Share of the time limit left after the exchange phase (it checks the clock after each target; the
+#: search before it ends 3 % of the time and 0.02 s early, PyVRP's own margin).
+_EXCHANGE_MARGIN_SHARE = 0.01
 
 
 def prize_only_range_bound(instance: Instance) -> bool:
@@ -161,10 +170,12 @@ class AutoPlanner:
         On such a mission, the parts the continuation is cut into, each warm-started from the best
         plan so far and followed by a recombination (1: one continuation, recombined at the end).
     exchange_share
-        On a small mission whose payload binds (:func:`payload_binds`), the share of the time limit
-        kept for the exchange phase at the end: insert and swap moves of unserved targets over the
-        chosen plan (:func:`~models.planners.exchange.exchange`, as ``decompose`` ends), in [0, 0.5);
-        0: none. Elsewhere (the range binds) it found nothing to gain.
+        On a small mission whose payload binds (:func:`payload_binds`), the exchange phase at the
+        end: insert and swap moves of unserved targets over the chosen plan
+        (:func:`~models.planners.exchange.exchange`, as ``decompose`` ends). It runs in the margin
+        PyVRP's search leaves at its end, plus this share of the time limit taken from the
+        searches, in [0, 0.5); ``None``: no exchange. Elsewhere (the range binds) it found nothing
+        to gain.
     construction_share
         Most of the time limit the insertion construction of a small mission may take, in
         (0, 1); it stops early with a feasible partial plan (it needs 0.01 s at N = 100).
@@ -188,7 +199,7 @@ class AutoPlanner:
     strict_penalty: float | None = 1e7
     pack_share: float | None = 0.05
     pack_rounds: int = 1
-    exchange_share: float = 0.03
+    exchange_share: float | None = 0.0
     iterations: int | None = None
     workers: int = 1
     on_progress: Callable[[str, float | None], None] | None = None
@@ -214,8 +225,8 @@ class AutoPlanner:
             raise ValueError("pack_share must be in (0, 0.5) (or None).")
         if self.pack_rounds < 1:
             raise ValueError("pack_rounds must be >= 1.")
-        if not 0 <= self.exchange_share < 0.5:
-            raise ValueError("exchange_share must be in [0, 0.5).")
+        if self.exchange_share is not None and not 0 <= self.exchange_share < 0.5:
+            raise ValueError("exchange_share must be in [0, 0.5) (or None).")
 
     def choose(self, instance: Instance) -> Planner:
         """The search planner for ``instance``: ``pyvrp`` below ``large_targets`` targets and for
@@ -244,8 +255,9 @@ class AutoPlanner:
         from .uav_groups import PlanState
 
         # 5. below: the exchange phase, where the payload binds, after the searches' own deadline.
-        polish = self.exchange_share > 0 and payload_binds(instance)
-        searches = Deadline.ending_at(deadline.at - self.exchange_share * time_limit) if polish else deadline
+        polish = self.exchange_share is not None and payload_binds(instance)
+        held = (self.exchange_share or 0.0) * time_limit if polish else 0.0
+        searches = Deadline.ending_at(deadline.at - held)
         search = PyVRPPlanner(max_iterations=self.iterations)
         colds: tuple[PyVRPPlanner, ...] = (search,)
         top = prize_only_range_bound(instance)
@@ -304,7 +316,7 @@ class AutoPlanner:
         # feasible, on a timed mission in time too); PyVRP makes no such swap (it would drop a prize first).
         if polish:
             best = _timed_feasible(
-                instance, Plan(exchange(instance, best.routes, deadline.at - _MARGIN_SHARE * time_limit))
+                instance, Plan(exchange(instance, best.routes, deadline.at - _EXCHANGE_MARGIN_SHARE * time_limit))
             )
         return Plan(best.routes, self.name, deadline.elapsed())
 
