@@ -9,7 +9,7 @@ from models.io import read_chao
 from models.planners import get_planner
 from models.planners.auto import AutoPlanner
 from models.planners.insertion import CheapestInsertionPlanner
-from models.problem import evaluate, violations
+from models.problem import Plan, evaluate, violations
 
 
 @pytest.mark.slow
@@ -189,6 +189,8 @@ def test_pyvrp_gets_the_restarts_and_the_penalty_cap_it_is_given():
         ({"pack_rounds": 0}, "pack_rounds must be >= 1"),
         ({"exchange_share": 0.5}, "exchange_share must be in"),
         ({"exchange_share": -0.1}, "exchange_share must be in"),
+        ({"relay_share": 1.0}, "relay_share must be in"),
+        ({"relay_share": 0.0}, "relay_share must be in"),
     ],
 )
 def test_auto_search_options_are_checked(options, message):
@@ -215,10 +217,41 @@ def test_the_exchange_phase_raises_j_where_the_payload_binds(monkeypatch, regime
     assert instance.demand.sum() > instance.capacity.sum()  # the payload binds
     without = AutoPlanner(iterations=150, exchange_share=None).solve(instance, 20.0, 0)
     assert calls == []
-    plan = AutoPlanner(iterations=150).solve(instance, 20.0, 0)
+    plan = AutoPlanner(iterations=150, relay_share=None).solve(instance, 20.0, 0)
     assert calls == [4]
     assert violations(instance, plan) == []
     assert evaluate(instance, plan).objective >= evaluate(instance, without).objective - 1e-9
+
+
+def test_the_relay_where_only_prizes_count_and_the_payload_binds(monkeypatch):
+    """alpha = 0, payload-bound: the cold search's plan is exchanged, PyVRP goes on warm-started from
+    the exchanged plan, and the final plan is exchanged again; feasible, J at least the exchanged
+    cold plan's (the continuation never returns worse than its warm start)."""
+    import models.planners.exchange as exchange_module
+    import models.planners.pyvrp_planner as pyvrp_module
+
+    exchanged: list[float] = []
+    warm: list[bool] = []
+    real_exchange, real_solve = exchange_module.exchange, pyvrp_module.PyVRPPlanner.solve
+
+    def spy_exchange(instance, routes, stop_at):
+        out = real_exchange(instance, routes, stop_at)
+        exchanged.append(evaluate(instance, Plan(out)).objective)
+        return out
+
+    def spy_solve(self, instance, time_limit, seed, initial=None, floor=None, pool=None):
+        warm.append(initial is not None)
+        return real_solve(self, instance, time_limit, seed, initial=initial, floor=floor, pool=pool)
+
+    monkeypatch.setattr(exchange_module, "exchange", spy_exchange)
+    monkeypatch.setattr(pyvrp_module.PyVRPPlanner, "solve", spy_solve)
+    instance = regime_set("alpha0", 150, 4, 1, seed=13)[0]
+    assert instance.alpha == 0 and instance.demand.sum() > instance.capacity.sum()
+    plan = AutoPlanner(iterations=150).solve(instance, 20.0, 0)
+    assert warm == [False, True]  # the cold search, then the warm continuation
+    assert len(exchanged) == 2
+    assert violations(instance, plan) == []
+    assert evaluate(instance, plan).objective >= exchanged[0] - 1e-9
 
 
 def test_no_exchange_phase_where_the_range_binds(monkeypatch):

@@ -76,6 +76,13 @@ iteration, for a seed, so a search cut 3 % short (session 9) was ``pyvrp`` stopp
 to it where the trajectory still improved in its last 3 % (``alpha0`` N = 300 mission 002, 142.20
 against 142.26; ``paper`` N = 200, behind on 2 of 5). With the search's full time, ahead on 5 of 5
 at both sizes in the same run (session 10, docs/benchmarks.md).
+Where, besides, only prizes count (alpha = 0) the searches are a relay (``relay_share``): the cold
+search for 60 % of their time, the exchange on its plan, PyVRP warm-started from the exchanged plan
+for the rest, the exchange again. On ten ``alpha0`` missions of N = 300 and ten of N = 200, K = 6,
+5 s (in-process, two at a time) J summed 1471.96 against 1468.49 and 1390.38 against 1386.46 for
+one search (+0.24 %, +0.28 %; better on 5 and 7 of the 10). On ``paper`` missions (alpha = 0.01)
+the same relay gained nothing (eight of N = 200 at 10 s, 1116.00 against 1116.05), so they keep
+one search.
 
 Large missions (from ``large_targets`` on) go to the decomposition planner
 (:mod:`models.planners.decompose`) when the fleet's payload binds (the targets' demands add up
@@ -176,6 +183,11 @@ class AutoPlanner:
         PyVRP's search leaves at its end, plus this share of the time limit taken from the
         searches, in [0, 0.5); ``None``: no exchange. Elsewhere (the range binds) it found nothing
         to gain.
+    relay_share
+        On a small mission whose payload binds and where only prizes count (alpha = 0, untimed), the
+        cold search's share of the searches' time: its plan then goes through the exchange phase and
+        PyVRP goes on from the exchanged plan (``initial``) for the rest, before the final exchange,
+        in (0, 1); ``None`` (or ``exchange_share`` None): one search for the whole time.
     construction_share
         Most of the time limit the insertion construction of a small mission may take, in
         (0, 1); it stops early with a feasible partial plan (it needs 0.01 s at N = 100).
@@ -200,6 +212,7 @@ class AutoPlanner:
     pack_share: float | None = 0.05
     pack_rounds: int = 1
     exchange_share: float | None = 0.0
+    relay_share: float | None = 0.6
     iterations: int | None = None
     workers: int = 1
     on_progress: Callable[[str, float | None], None] | None = None
@@ -227,6 +240,8 @@ class AutoPlanner:
             raise ValueError("pack_rounds must be >= 1.")
         if self.exchange_share is not None and not 0 <= self.exchange_share < 0.5:
             raise ValueError("exchange_share must be in [0, 0.5) (or None).")
+        if self.relay_share is not None and not 0 < self.relay_share < 1:
+            raise ValueError("relay_share must be in (0, 1) (or None).")
 
     def choose(self, instance: Instance) -> Planner:
         """The search planner for ``instance``: ``pyvrp`` below ``large_targets`` targets and for
@@ -257,6 +272,9 @@ class AutoPlanner:
         # 5. below: the exchange phase, where the payload binds, after the searches' own deadline.
         polish = self.exchange_share is not None and payload_binds(instance)
         held = (self.exchange_share or 0.0) * time_limit if polish else 0.0
+        # A relay where the payload binds and only prizes count: cold search, exchange, warm search.
+        relay = polish and self.relay_share is not None and instance.alpha == 0 and instance.timing is None
+        cold_share = self.relay_share if relay and self.relay_share is not None else 1.0
         searches = Deadline.ending_at(deadline.at - held)
         search = PyVRPPlanner(max_iterations=self.iterations)
         colds: tuple[PyVRPPlanner, ...] = (search,)
@@ -287,9 +305,12 @@ class AutoPlanner:
                 if top:  # the two recombinations' time held back
                     budget, floor = (searches.left() - 2 * pack_s) / (len(colds) + 1 - j), None
                 else:  # PyVRP keeps its own margin: a search not followed by another needs no more
-                    budget, floor = searches.left(), plans[0]
+                    budget, floor = cold_share * searches.left(), plans[0]
                 solved = cold.solve(instance, budget, seed + j, floor=floor, pool=pool)
                 plans.append(_timed_feasible(instance, solved))
+        collapsed = objective(plans[-1]) <= objective(plans[0])  # the last search against the construction
+        if relay and searches.left() > _MIN_SEARCH_S:  # the exchange on the cold search's plan, the warm start
+            plans.append(Plan(exchange(instance, plans[-1].routes, searches.at - _MARGIN_SHARE * time_limit)))
 
         def recombine(until: float) -> None:
             # The best plan made of the routes the searches visited, if it has more prize.
@@ -298,7 +319,6 @@ class AutoPlanner:
                 if (packed := pack_routes(instance, pool, best.routes, until)) is not None:
                     plans.append(Plan(packed))
 
-        collapsed = objective(plans[-1]) <= objective(plans[0])  # the last search against the construction
         recombine(time.perf_counter() + pack_s)
         # 3. Continuation from the best plan so far, for what is left (elsewhere only after a collapse);
         # with the recombination in ``pack_rounds`` parts, each followed by one.
@@ -306,7 +326,7 @@ class AutoPlanner:
         for r in range(rounds):
             base = max(reversed(plans), key=objective)  # ties: the latest plan
             left = (searches.left() - _MARGIN_SHARE * time_limit - (rounds - r) * pack_s) / (rounds - r)
-            if left > _MIN_SEARCH_S and (top or collapsed):
+            if left > _MIN_SEARCH_S and (top or collapsed or relay):
                 solved = search.solve(instance, left, seed + len(colds) + r, initial=base, pool=pool)
                 plans.append(_timed_feasible(instance, solved))
             recombine(time.perf_counter() + pack_s if r < rounds - 1 else searches.at - _MARGIN_SHARE * time_limit)
