@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from models.problem import Instance, Plan, evaluate, violations
 from models.repair import repair_routes
-from models.search.moves import PolishState, insert, or_opt, remove, swap, two_opt
+from models.search.moves import PolishState, insert, or_opt, relocate, remove, swap, two_opt
 from models.search.polish import polish_plan
 
 
@@ -95,6 +95,44 @@ def test_the_balance_term_can_refuse_an_insertion():
     assert sorted(t for route in served.routes for t in route) == [0, 1, 2]
 
 
+def _pair_of_uavs(**changes) -> Instance:
+    """Two UAVs at the depot (0, 0); four targets of demand 0.2 at distance 0.1 around it; capacities 1."""
+    base = {
+        "depot": [0.0, 0.0],
+        "xy": [[0.1, 0.0], [0.0, 0.1], [-0.1, 0.0], [0.0, -0.1]],
+        "prize": [1.0, 1.0, 1.0, 1.0],
+        "demand": [0.2, 0.2, 0.2, 0.2],
+        "capacity": [1.0, 1.0],
+        "range": [5.0, 5.0],
+        "alpha": 0.0,
+        "beta": 1.0,
+    }
+    return Instance(**(base | changes))
+
+
+def test_relocate_evens_out_the_loads_for_the_balance_term():
+    """UAV 0 carries all four targets (usage 0.8), UAV 1 none: Psi = 0.16. Moving targets over until
+    each carries two gives Psi = 0 (alpha 0: the length is free); the same targets stay served."""
+    inst = _pair_of_uavs()
+    state = PolishState.of(inst, [[0, 1, 2, 3], []])
+    before = state.objective()
+    while relocate(state):
+        pass
+    assert sorted(t for r in state.routes for t in r) == [0, 1, 2, 3]
+    assert [len(r) for r in state.routes] == [2, 2]
+    assert state.objective() == pytest.approx(before + 0.16)
+    assert violations(inst, Plan(tuple(map(tuple, state.routes)))) == []
+
+
+def test_relocate_keeps_the_range_and_pays_for_length():
+    """UAV 1 with range 0.15 cannot reach any target (0.2 there and back): nothing moves. With alpha 10
+    the move's length (0.2 more for UAV 1's trip) costs more than the balance it brings: nothing moves."""
+    for inst in (_pair_of_uavs(range=[5.0, 0.15]), _pair_of_uavs(alpha=10.0)):
+        state = PolishState.of(inst, [[0, 1, 2, 3], []])
+        assert not relocate(state)
+        assert state.routes == [[0, 1, 2, 3], []]
+
+
 def test_same_seed_and_round_count_give_the_same_plan():
     """With a fixed number of perturbations (and time to spare) the result depends only on the seed."""
     inst = _instance(np.random.default_rng(4), 12, 2)
@@ -171,7 +209,7 @@ def test_every_move_keeps_routes_feasible_and_never_lowers_the_objective(seed, n
     state = PolishState.of(
         inst, repair_routes(inst, [list(rng.permutation(np.flatnonzero(owner == u))) for u in range(k)])
     )
-    for move in (two_opt, or_opt, insert, swap, remove) * 3:
+    for move in (two_opt, or_opt, insert, swap, remove, relocate) * 3:
         before = evaluate(inst, Plan(tuple(map(tuple, state.routes)))).objective
         move(state)
         after = Plan(tuple(map(tuple, state.routes)))

@@ -76,6 +76,10 @@ iteration, for a seed, so a search cut 3 % short (session 9) was ``pyvrp`` stopp
 to it where the trajectory still improved in its last 3 % (``alpha0`` N = 300 mission 002, 142.20
 against 142.26; ``paper`` N = 200, behind on 2 of 5). With the search's full time, ahead on 5 of 5
 at both sizes in the same run (session 10, docs/benchmarks.md).
+Last, in what is left of that margin, served targets move between routes while J rises
+(:func:`models.search.moves.relocate`: its balance term, which PyVRP does not see; untimed
+missions): 1-13 ms at N = 100-300, and J up to 5e-4 higher where the payload does not bind (the
+UAVs' loads are free to even out; nothing where it binds, the UAVs being full).
 Where, besides, only prizes count (alpha = 0) the searches are a relay (``relay_share``): the cold
 search for 60 % of their time, the exchange on its plan, PyVRP warm-started from the exchanged plan
 for the rest, the exchange again. On ten ``alpha0`` missions of N = 300 and ten of N = 200, K = 6,
@@ -263,6 +267,7 @@ class AutoPlanner:
             # measured far below both: J 509 against 880-1019 at N = 1000 with light demands).
             plan = _timed_feasible(instance, self.choose(instance).solve(instance, time_limit, seed))
             return Plan(plan.routes, self.name, deadline.elapsed())
+        from ..search.moves import PolishState, relocate
         from ..search.set_packing import RoutePool, pack_routes
         from .exchange import exchange
         from .insertion import CheapestInsertionPlanner
@@ -334,10 +339,16 @@ class AutoPlanner:
         best = max(reversed(plans), key=objective)
         # 5. Exchange: better unserved targets in place of served ones (never lowers J, keeps the plan
         # feasible, on a timed mission in time too); PyVRP makes no such swap (it would drop a prize first).
+        stop = deadline.at - _EXCHANGE_MARGIN_SHARE * time_limit
         if polish:
-            best = _timed_feasible(
-                instance, Plan(exchange(instance, best.routes, deadline.at - _EXCHANGE_MARGIN_SHARE * time_limit))
-            )
+            best = _timed_feasible(instance, Plan(exchange(instance, best.routes, stop)))
+        # 6. Relocation: served targets moved between routes while J rises (the balance term, which
+        # PyVRP does not see; untimed missions), in what is left of the margin.
+        if instance.timing is None:
+            state = PolishState.of(instance, best.routes)
+            while time.perf_counter() < stop and relocate(state):
+                pass
+            best = Plan(tuple(tuple(r) for r in state.routes))
         return Plan(best.routes, self.name, deadline.elapsed())
 
 

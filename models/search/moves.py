@@ -8,6 +8,9 @@
   (capacity Q_k, Eq. (6)) and fly it (range L_k, Eq. (7)); the best over all UAVs.
 * **swap**: replace a served target by an unserved one in its place (a full route makes room).
 * **removal**: drop a target that costs more than it brings.
+* **relocate** (between routes; untimed missions, not part of :func:`models.search.polish.polish_plan`'s
+  descent): move a served target to its cheapest place in another route, for the balance term
+  PyVRP does not see (and any length it saves); ``auto`` ends small missions with it.
 
 Insertion, swap and removal change a UAV's load, so they are scored by the exact change of the
 whole-plan objective of Eq. (1), ``Delta J = Delta prize - alpha * Delta length - beta * Delta Psi``,
@@ -48,7 +51,7 @@ from .timed import (
 )
 from .two_opt import reversal_deltas
 
-__all__ = ["EPS", "PolishState", "insert", "or_opt", "remove", "swap", "two_opt"]
+__all__ = ["EPS", "PolishState", "insert", "or_opt", "relocate", "remove", "swap", "two_opt"]
 
 #: Smallest change of the objective (or of a length) counted as an improvement.
 EPS = 1e-9
@@ -278,6 +281,65 @@ def remove(state: PolishState) -> bool:
     k, position = np.unravel_index(top, gain.shape)
     route = state.routes[k][:position] + state.routes[k][position + 1 :]
     return _apply_if_better(state, int(k), route)
+
+
+def relocate(state: PolishState) -> bool:
+    """Move the served target whose move to its cheapest place in another route raises J most
+    (range and capacity kept); True if one was moved. Untimed missions only (False on a timed one).
+
+    The prize is unchanged, so the gain is ``-alpha * (added - saved) - beta * Delta Psi`` with two
+    usage rates changed at once (the target's load leaves UAV a and joins UAV b). Scored for every
+    served target, UAV and edge at once: # [K, P-1, M] for the M served targets, in chunks."""
+    inst = state.instance
+    if inst.timing is not None or inst.num_uavs < 2:
+        return False
+    nodes, counts = state.padded()  # [K, P]
+    if counts.max() == 0:
+        return False
+    p = nodes.shape[1]
+    real = np.arange(1, p - 1)[None, :] <= counts[:, None]  # [K, P-2], a target at position i
+    owner, position = np.nonzero(real)  # the served targets' UAVs and positions, # [M]
+    target = nodes[owner, position + 1]
+    saved = removal_deltas(inst.metric, nodes)[owner, position]  # [M]
+    left = np.where(counts[owner] == 1, 0.0, state.length[owner] - saved)  # UAV a's length without it
+    a, b = nodes[:, :-1, None], nodes[:, 1:, None]  # edges (x_e, x_{e+1}); [K, P-1, 1]
+    leg, flown = _distance(inst, a, b), (counts > 0)[:, None, None]
+    edge = np.arange(p - 1)[None, :, None] <= counts[:, None, None]  # [K, P-1, 1], a real edge
+    rate = _usage_rate(inst)
+    usage = state.usage
+    count = len(usage)
+    s1, s2 = usage.sum(), (usage**2).sum()
+    best, where = EPS, None
+    for chunk in np.array_split(np.arange(target.size), -(-target.size * nodes.size // _INSERT_CHUNK)):
+        t, k_from = target[chunk][None, None, :], owner[chunk][None, None, :]  # [1, 1, C]
+        added = detour(_distance(inst, a, t), _distance(inst, t, b), leg, flown)  # [K, P-1, C]
+        fits = edge & (np.arange(count)[:, None, None] != k_from)
+        fits &= state.length[:, None, None] + added <= inst.range[:, None, None] + TOLERANCE
+        fits &= state.load[:, None, None] + inst.demand[t] <= inst.capacity[:, None, None] + TOLERANCE
+        here, there = usage[k_from], usage[:, None, None]  # U_a [1, 1, C], U_b [K, 1, 1]
+        d_from, d_to = -rate[k_from] * inst.demand[t], rate[:, None, None] * inst.demand[t]
+        s1_new = s1 + d_from + d_to
+        s2_new = s2 - here**2 + (here + d_from) ** 2 - there**2 + (there + d_to) ** 2
+        balance = np.maximum(s2_new / count - (s1_new / count) ** 2, 0.0) - float(usage.var())
+        length_change = added + (left[chunk] - state.length[owner[chunk]])[None, None, :]
+        gain = np.where(fits, -inst.alpha * length_change - inst.beta * balance, -np.inf)
+        top = int(gain.argmax())
+        if gain.flat[top] > best:
+            k, e, c = np.unravel_index(top, gain.shape)
+            best, where = float(gain.flat[top]), (int(k), int(e), int(chunk[c]))
+    if where is None:
+        return False
+    k, e, m = where
+    k_from, i = int(owner[m]), int(position[m])
+    before, old_from, old_to = state.objective(), state.routes[k_from], state.routes[k]
+    moved = old_from[i]
+    state.set_route(k_from, old_from[:i] + old_from[i + 1 :])
+    state.set_route(k, [*old_to[:e], moved, *old_to[e:]])
+    if state.fits(k, state.routes[k]) and state.objective() > before + EPS:
+        return True
+    state.set_route(k_from, old_from)
+    state.set_route(k, old_to)
+    return False
 
 
 def _apply_if_better(state: PolishState, k: int, route: list[int]) -> bool:
