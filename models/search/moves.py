@@ -311,13 +311,13 @@ def relocate(state: PolishState) -> bool:
     s1, s2 = usage.sum(), (usage**2).sum()
     best, where = EPS, None
     for chunk in np.array_split(np.arange(target.size), -(-target.size * nodes.size // _INSERT_CHUNK)):
-        t, k_from = target[chunk][None, None, :], owner[chunk][None, None, :]  # [1, 1, C]
+        t, origin = target[chunk][None, None, :], owner[chunk][None, None, :]  # [1, 1, C]
         added = detour(_distance(inst, a, t), _distance(inst, t, b), leg, flown)  # [K, P-1, C]
-        fits = edge & (np.arange(count)[:, None, None] != k_from)
+        fits = edge & (np.arange(count)[:, None, None] != origin)
         fits &= state.length[:, None, None] + added <= inst.range[:, None, None] + TOLERANCE
         fits &= state.load[:, None, None] + inst.demand[t] <= inst.capacity[:, None, None] + TOLERANCE
-        here, there = usage[k_from], usage[:, None, None]  # U_a [1, 1, C], U_b [K, 1, 1]
-        d_from, d_to = -rate[k_from] * inst.demand[t], rate[:, None, None] * inst.demand[t]
+        here, there = usage[origin], usage[:, None, None]  # U_a [1, 1, C], U_b [K, 1, 1]
+        d_from, d_to = -rate[origin] * inst.demand[t], rate[:, None, None] * inst.demand[t]
         s1_new = s1 + d_from + d_to
         s2_new = s2 - here**2 + (here + d_from) ** 2 - there**2 + (there + d_to) ** 2
         balance = np.maximum(s2_new / count - (s1_new / count) ** 2, 0.0) - float(usage.var())
@@ -325,20 +325,19 @@ def relocate(state: PolishState) -> bool:
         gain = np.where(fits, -inst.alpha * length_change - inst.beta * balance, -np.inf)
         top = int(gain.argmax())
         if gain.flat[top] > best:
-            k, e, c = np.unravel_index(top, gain.shape)
-            best, where = float(gain.flat[top]), (int(k), int(e), int(chunk[c]))
+            to, e, c = np.unravel_index(top, gain.shape)
+            best, where = float(gain.flat[top]), (int(to), int(e), int(chunk[c]))
     if where is None:
         return False
-    k, e, m = where
-    k_from, i = int(owner[m]), int(position[m])
-    before, old_from, old_to = state.objective(), state.routes[k_from], state.routes[k]
-    moved = old_from[i]
-    state.set_route(k_from, old_from[:i] + old_from[i + 1 :])
-    state.set_route(k, [*old_to[:e], moved, *old_to[e:]])
-    if state.fits(k, state.routes[k]) and state.objective() > before + EPS:
+    dest, at, m = where
+    source, i = int(owner[m]), int(position[m])
+    before, old_from, old_to = state.objective(), state.routes[source], state.routes[dest]
+    state.set_route(source, old_from[:i] + old_from[i + 1 :])
+    state.set_route(dest, [*old_to[:at], old_from[i], *old_to[at:]])
+    if state.fits(dest, state.routes[dest]) and state.objective() > before + EPS:
         return True
-    state.set_route(k_from, old_from)
-    state.set_route(k, old_to)
+    state.set_route(source, old_from)
+    state.set_route(dest, old_to)
     return False
 
 
