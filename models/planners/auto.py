@@ -78,7 +78,7 @@ against 142.26; ``paper`` N = 200, behind on 2 of 5). With the search's full tim
 at both sizes in the same run (session 10, docs/benchmarks.md).
 Last, in what is left of that margin, served targets move between routes while J rises
 (:func:`models.search.moves.relocate`: its balance term, which PyVRP does not see; untimed
-missions): 1-13 ms at N = 100-300, and J up to 5e-4 higher where the payload does not bind (the
+missions): 1-13 ms at N = 100-300, and J 4e-5 to 1.1e-3 higher where the payload does not bind (the
 UAVs' loads are free to even out; nothing where it binds, the UAVs being full).
 Where, besides, only prizes count (alpha = 0) the searches are a relay (``relay_share``): the cold
 search for 60 % of their time, the exchange on its plan, PyVRP warm-started from the exchanged plan
