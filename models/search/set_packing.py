@@ -147,6 +147,8 @@ def pack_routes(
         order = np.argsort(-value, kind="stable")
 
     # 2. Integer problems on growing sets of the most promising routes, the incumbent always in.
+    if until - time.perf_counter() <= 0:
+        return None  # the relaxation took the time (the index below costs ~10 us a route)
     index = {(c, s): j for j, (c, s, _) in enumerate(columns)}
     found: tuple[tuple[int, ...], ...] | None = None
     size = _FIRST_COLUMNS
