@@ -334,7 +334,9 @@ def relocate(state: PolishState) -> bool:
     before, old_from, old_to = state.objective(), state.routes[source], state.routes[dest]
     state.set_route(source, old_from[:i] + old_from[i + 1 :])
     state.set_route(dest, [*old_to[:at], old_from[i], *old_to[at:]])
-    if state.fits(dest, state.routes[dest]) and state.objective() > before + EPS:
+    # Both routes rechecked: with a matrix that breaks the triangle inequality, a removal can lengthen.
+    fits = state.fits(source, state.routes[source]) and state.fits(dest, state.routes[dest])
+    if fits and state.objective() > before + EPS:
         return True
     state.set_route(source, old_from)
     state.set_route(dest, old_to)
